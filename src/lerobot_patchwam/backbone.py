@@ -1,0 +1,127 @@
+"""The FLUX.2 transformer as PatchWAM's backbone, reused from diffusers rather than copied.
+
+PatchWAM needs two things the class already offers: a 4-D boolean attention mask, which its
+blocks forward to SDPA through ``joint_attention_kwargs``, and one set of 4-axis position ids for
+the batch (see :mod:`lerobot_patchwam.layout`). The text block (instruction features and the state
+token) is the transformer's ``encoder_hidden_states``; the current frame, the future frame and the
+action tokens are its ``hidden_states`` and share its image input and output projections.
+Parameter names are diffusers' own, so the released FLUX.2 [klein] weights load unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from diffusers import Flux2Transformer2DModel
+from torch import Tensor, nn
+
+from .layout import SequenceLayout
+
+# Architectures by name. Widths that depend on the codecs (in_channels, joint_attention_dim) are
+# set from the image codec and the text encoder; the 4B preset lists the released values.
+BACKBONE_PRESETS: dict[str, dict[str, Any]] = {
+    # FLUX.2 [klein] 4B: 5 double + 20 single blocks, 24 heads x 128 (3,875,544,576 parameters).
+    "flux2-klein-4b": dict(
+        num_layers=5,
+        num_single_layers=20,
+        num_attention_heads=24,
+        attention_head_dim=128,
+        mlp_ratio=3.0,
+        axes_dims_rope=(32, 32, 32, 32),
+        rope_theta=2000,
+        guidance_embeds=False,
+    ),
+    # Laptop scale: width 256, trains in minutes on a 2-core CPU.
+    "cpu-small": dict(
+        num_layers=2,
+        num_single_layers=4,
+        num_attention_heads=4,
+        attention_head_dim=64,
+        mlp_ratio=3.0,
+        axes_dims_rope=(16, 16, 16, 16),
+        rope_theta=2000,
+        guidance_embeds=False,
+    ),
+    # For tests: one block of each kind, width 64.
+    "tiny": dict(
+        num_layers=1,
+        num_single_layers=1,
+        num_attention_heads=2,
+        attention_head_dim=32,
+        mlp_ratio=2.0,
+        axes_dims_rope=(8, 8, 8, 8),
+        rope_theta=2000,
+        guidance_embeds=False,
+    ),
+}
+
+
+def backbone_config(name: str, in_channels: int, joint_attention_dim: int, **overrides) -> dict[str, Any]:
+    """The ``Flux2Transformer2DModel`` config of a named preset, with overrides applied."""
+    if name not in BACKBONE_PRESETS:
+        raise ValueError(f"Unknown backbone preset {name!r}; choose one of {sorted(BACKBONE_PRESETS)}.")
+    cfg = dict(BACKBONE_PRESETS[name], in_channels=in_channels, joint_attention_dim=joint_attention_dim)
+    cfg.update({k: v for k, v in overrides.items() if v is not None})
+    cfg["axes_dims_rope"] = tuple(cfg["axes_dims_rope"])
+    if sum(cfg["axes_dims_rope"]) != cfg["attention_head_dim"] or len(cfg["axes_dims_rope"]) != 4:
+        raise ValueError(
+            f"The rotary axes {cfg['axes_dims_rope']} must be 4 numbers that add up to the head width "
+            f"{cfg['attention_head_dim']}."
+        )
+    return cfg
+
+
+def load_flux2_transformer(path: str, subfolder: str | None, dtype: torch.dtype) -> Flux2Transformer2DModel:
+    """Load pretrained FLUX.2 weights, turning a failed download into one actionable sentence."""
+    try:
+        return Flux2Transformer2DModel.from_pretrained(path, subfolder=subfolder, torch_dtype=dtype)
+    except (OSError, ValueError) as err:
+        raise OSError(
+            f"Could not load the pretrained FLUX.2 transformer '{path}' (subfolder '{subfolder}'): "
+            f"{type(err).__name__}. Download it first (for example `hf download {path}`) or pass a "
+            "local folder with `--policy.pretrained_backbone=DIR`; to train a small randomly initialised "
+            "model on a CPU instead, use `--policy.preset=cpu-small`."
+        ) from None
+
+
+class PatchWAMBackbone(nn.Module):
+    """``v_theta(x_sigma, u_sigma, sigma; c)`` (Eq. 3) on a ``Flux2Transformer2DModel``."""
+
+    def __init__(self, transformer: Flux2Transformer2DModel, layout: SequenceLayout):
+        super().__init__()
+        self.transformer = transformer
+        self.layout = layout
+        ids = layout.position_ids()
+        self.register_buffer("txt_ids", ids[layout.text], persistent=False)
+        self.register_buffer("img_ids", ids[layout.num_text_slots :], persistent=False)
+
+    @property
+    def token_dim(self) -> int:
+        return self.transformer.config.in_channels
+
+    @property
+    def text_dim(self) -> int:
+        return self.transformer.config.joint_attention_dim
+
+    def forward(self, text_block: Tensor, image_stream: Tensor, sigma: Tensor, mask: Tensor) -> Tensor:
+        """Velocities of the image stream.
+
+        Args:
+            text_block: (B, T + 1, joint_attention_dim), text features with the state token.
+            image_stream: (B, 2 h w + H, D), ``[x_ref ; x_sigma ; u_sigma]``.
+            sigma: (B,), noise levels in [0, 1] (FLUX.2 scales them by 1000 itself).
+            mask: (B, 1, S, S) bool attention mask of the whole sequence.
+        Returns:
+            (B, 2 h w + H, D), one output per image-stream token (the x_ref part is unused).
+        """
+        dtype = self.transformer.dtype
+        return self.transformer(
+            hidden_states=image_stream.to(dtype),
+            encoder_hidden_states=text_block.to(dtype),
+            timestep=sigma.to(dtype),
+            img_ids=self.img_ids,
+            txt_ids=self.txt_ids,
+            joint_attention_kwargs={"attention_mask": mask},
+            return_dict=False,
+        )[0]

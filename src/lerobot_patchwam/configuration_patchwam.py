@@ -1,0 +1,289 @@
+"""Configuration of the PatchWAM policy (``--policy.type=patchwam``).
+
+``--policy.type=patchwam`` alone builds the paper's model: the FLUX.2 [klein] 4B transformer
+initialised from its released weights, the frozen FLUX.2 autoencoder and frozen Qwen3-4B features.
+``--policy.preset=cpu-small`` selects a small randomly initialised model (patch image codec, hashed
+word features, a width-256 backbone) that trains on a 2-core CPU. Every field a preset sets
+defaults to ``None`` ("take it from the preset"), so any other ``--policy.*`` flag overrides one
+field on top of the preset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+from .action_patch import replication_factor
+from .backbone import BACKBONE_PRESETS
+from .layout import ATTENTION_MODES
+
+FLUX2_KLEIN_BASE_4B = "black-forest-labs/FLUX.2-klein-base-4B"
+
+IMAGE_CODECS = ("flux2_vae", "patch")
+TEXT_ENCODERS = ("qwen3", "hashed")
+RANDOM_INIT = "random"
+
+# What each preset sets. Fields left ``None`` on the command line take these values.
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": dict(
+        backbone="flux2-klein-4b",
+        pretrained_backbone=FLUX2_KLEIN_BASE_4B,
+        image_codec="flux2_vae",
+        vae_path=FLUX2_KLEIN_BASE_4B,
+        image_size=(288, 256),
+        text_encoder="qwen3",
+        text_encoder_path=FLUX2_KLEIN_BASE_4B,
+        dtype="bfloat16",
+        num_inference_steps=20,
+        optimizer_lr=1e-4,
+        scheduler_warmup_steps=1_000,
+        scheduler_decay_steps=100_000,
+    ),
+    "cpu-small": dict(
+        backbone="cpu-small",
+        pretrained_backbone=RANDOM_INIT,
+        image_codec="patch",
+        patch_size=8,
+        image_size=(64, 64),
+        text_encoder="hashed",
+        text_width=256,
+        dtype="float32",
+        num_inference_steps=10,
+        optimizer_lr=3e-4,
+        scheduler_warmup_steps=50,
+        scheduler_decay_steps=2_000,
+    ),
+    # The smallest working model, for tests and smoke runs.
+    "tiny": dict(
+        backbone="tiny",
+        pretrained_backbone=RANDOM_INIT,
+        image_codec="patch",
+        patch_size=8,
+        image_size=(32, 32),
+        text_encoder="hashed",
+        text_width=64,
+        dtype="float32",
+        num_inference_steps=4,
+        optimizer_lr=3e-4,
+        scheduler_warmup_steps=10,
+        scheduler_decay_steps=1_000,
+    ),
+}
+
+DTYPES = ("float32", "bfloat16", "float16")
+
+
+@PreTrainedConfig.register_subclass("patchwam")
+@dataclass
+class PatchWAMConfig(PreTrainedConfig):
+    """PatchWAM: one FLUX.2 transformer jointly denoises a future frame and 16 Action-as-Patch tokens.
+
+    Preset and architecture (``None`` = take the preset's value):
+        preset: ``paper`` (default), ``cpu-small`` or ``tiny``.
+        backbone: transformer architecture, one of ``backbone.BACKBONE_PRESETS``.
+        num_layers, num_single_layers, num_attention_heads, attention_head_dim: override one
+            dimension of the backbone preset (random initialisation only).
+        pretrained_backbone: a Hub id or local folder of FLUX.2 transformer weights, or ``random``.
+        pretrained_backbone_subfolder: subfolder of ``pretrained_backbone`` with the transformer.
+        image_codec: ``flux2_vae`` (frozen FLUX.2 autoencoder) or ``patch`` (parameter-free).
+        vae_path, vae_subfolder: where the FLUX.2 autoencoder is loaded from.
+        patch_size: pixel patch side of the ``patch`` codec; the token width is ``3 p^2``.
+        image_size: (height, width) of the composed camera image the codec sees.
+        camera_layout: rows of camera keys composed into one image; default: the first camera on
+            top, the others side by side below it (the paper's layout).
+        text_encoder: ``qwen3`` or ``hashed``.
+        text_encoder_path, text_encoder_subfolder, tokenizer_subfolder, text_layers: the Qwen3
+            model and the hidden layers whose states are concatenated.
+        text_width: feature width of the ``hashed`` text encoder.
+        dtype: parameter dtype of the backbone and the frozen encoders.
+
+    Method (paper Section 3 and Appendix D):
+        chunk_size: H, actions per chunk; the future frame is the observation H steps ahead.
+        n_action_steps: actions executed from each predicted chunk before replanning.
+        max_text_tokens: T, text slots (the state token is added after the valid ones).
+        action_scale: alpha of the Action-as-Patch codec.
+        attention: ``joint`` (PatchWAM) or ``isolated`` (the paper's isolated-attention control).
+        time_shift: s of the noise-level shift, in training and inference.
+        loss_weight_future, loss_weight_action: lambda_x and lambda_u.
+        num_inference_steps: K Euler steps.
+    """
+
+    preset: str = "paper"
+
+    backbone: str | None = None
+    num_layers: int | None = None
+    num_single_layers: int | None = None
+    num_attention_heads: int | None = None
+    attention_head_dim: int | None = None
+    pretrained_backbone: str | None = None
+    pretrained_backbone_subfolder: str = "transformer"
+
+    image_codec: str | None = None
+    vae_path: str | None = None
+    vae_subfolder: str = "vae"
+    patch_size: int | None = None
+    image_size: tuple[int, int] | None = None
+    camera_layout: list[list[str]] | None = None
+
+    text_encoder: str | None = None
+    text_encoder_path: str | None = None
+    text_encoder_subfolder: str = "text_encoder"
+    tokenizer_subfolder: str = "tokenizer"
+    text_layers: tuple[int, ...] = (9, 18, 27)
+    text_width: int | None = None
+
+    dtype: str | None = None
+
+    n_obs_steps: int = 1
+    chunk_size: int = 16
+    n_action_steps: int = 16
+    max_text_tokens: int = 128
+    action_scale: float = 1.0
+    attention: str = "joint"
+    time_shift: float = 5.0
+    loss_weight_future: float = 0.5
+    loss_weight_action: float = 1.0
+    num_inference_steps: int | None = None
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    # Optimizer and scheduler presets (AdamW, cosine decay with warm-up, gradient clip 1.0).
+    optimizer_lr: float | None = None
+    optimizer_betas: tuple[float, float] = (0.9, 0.999)
+    optimizer_weight_decay: float = 1e-2
+    optimizer_grad_clip_norm: float = 1.0
+    scheduler_warmup_steps: int | None = None
+    scheduler_decay_steps: int | None = None
+    scheduler_decay_lr: float = 1e-6
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.preset not in PRESETS:
+            raise ValueError(f"Unknown preset {self.preset!r}; choose one of {sorted(PRESETS)}.")
+        for name, value in PRESETS[self.preset].items():
+            if getattr(self, name) is None:
+                setattr(self, name, value)
+        self.image_size = tuple(self.image_size)
+        self.text_layers = tuple(self.text_layers)
+        self._check_choices()
+
+    def _check_choices(self) -> None:
+        choices = {
+            "backbone": (self.backbone, tuple(BACKBONE_PRESETS)),
+            "image_codec": (self.image_codec, IMAGE_CODECS),
+            "text_encoder": (self.text_encoder, TEXT_ENCODERS),
+            "attention": (self.attention, ATTENTION_MODES),
+            "dtype": (self.dtype, DTYPES),
+        }
+        for name, (value, allowed) in choices.items():
+            if value not in allowed:
+                raise ValueError(f"`{name}` must be one of {list(allowed)}, got {value!r}.")
+        if self.image_codec == "patch" and not self.patch_size:
+            raise ValueError("The `patch` image codec needs `patch_size` (for example `--policy.patch_size=8`).")
+        if self.text_encoder == "hashed" and not self.text_width:
+            raise ValueError("The `hashed` text encoder needs `text_width` (for example `--policy.text_width=256`).")
+        if self.n_action_steps > self.chunk_size or self.n_action_steps < 1:
+            raise ValueError(
+                f"`n_action_steps` ({self.n_action_steps}) must lie in [1, chunk_size={self.chunk_size}]."
+            )
+        if self.num_inference_steps < 1:
+            raise ValueError(f"`num_inference_steps` must be at least 1, got {self.num_inference_steps}.")
+
+    # ---- derived quantities ------------------------------------------------------------------
+    @property
+    def uses_pretrained_backbone(self) -> bool:
+        return self.pretrained_backbone not in (None, "", RANDOM_INIT)
+
+    @property
+    def backbone_overrides(self) -> dict[str, int | None]:
+        return {
+            "num_layers": self.num_layers,
+            "num_single_layers": self.num_single_layers,
+            "num_attention_heads": self.num_attention_heads,
+            "attention_head_dim": self.attention_head_dim,
+        }
+
+    @property
+    def image_downsample(self) -> int:
+        """Pixels per token side of the image codec (the FLUX.2 autoencoder: 8 x 2x2 patchify)."""
+        return self.patch_size if self.image_codec == "patch" else 16
+
+    @property
+    def token_grid(self) -> tuple[int, int]:
+        return (self.image_size[0] // self.image_downsample, self.image_size[1] // self.image_downsample)
+
+    @property
+    def camera_keys(self) -> list[str]:
+        return list(self.image_features)
+
+    @property
+    def resolved_camera_layout(self) -> list[list[str]]:
+        from .encoders import default_camera_layout
+
+        return self.camera_layout or default_camera_layout(self.camera_keys)
+
+    # ---- LeRobot interface -------------------------------------------------------------------
+    def validate_features(self) -> None:
+        from .encoders import check_camera_layout
+
+        if not self.image_features:
+            raise ValueError(
+                "PatchWAM needs at least one camera (a VISUAL feature such as `observation.images.top`) "
+                f"in its input features, got {sorted(self.input_features or {})}. Train it on a dataset "
+                "with images, or map a camera key with `--rename_map`."
+            )
+        if self.robot_state_feature is None:
+            raise ValueError(
+                f"PatchWAM needs the robot state `{OBS_STATE}` for its state token, got input features "
+                f"{sorted(self.input_features or {})}."
+            )
+        if self.action_feature is None:
+            raise ValueError(f"PatchWAM needs an `{ACTION}` output feature, got {sorted(self.output_features or {})}.")
+        layout = self.resolved_camera_layout
+        unknown = sorted({k for row in layout for k in row} - set(self.camera_keys))
+        if unknown:
+            raise ValueError(f"`camera_layout` names cameras {unknown} that are not among {self.camera_keys}.")
+        check_camera_layout(layout, self.image_size, self.image_downsample)
+        if self.image_codec == "patch":
+            replication_factor(self.action_feature.shape[0], 3 * self.patch_size**2)
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        # Every observation key is loaded at t and t + H: state and current frame at index 0,
+        # the future frame o+ = o_{t+H} at index 1.
+        return [0, self.chunk_size]
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return list(range(self.chunk_size))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.scheduler_decay_lr,
+        )
+

@@ -1,0 +1,277 @@
+"""PatchWAM as a LeRobot policy.
+
+:class:`PatchWAMModel` holds the method (paper Section 3): the prefix ``c = [h_l ; h_s ; x_ref]``,
+one FLUX.2 transformer that predicts the velocities of the future-frame tokens and the
+Action-as-Patch tokens together, the flow-matching loss and the Euler solver.
+:class:`PatchWAMPolicy` is the thin LeRobot adapter around it: it turns a batch into tokens with
+the frozen encoders and turns action tokens back into a chunk of normalised actions.
+"""
+
+from __future__ import annotations
+
+import contextvars
+from collections import deque
+
+import torch
+import torch.nn.functional as F
+from diffusers import Flux2Transformer2DModel
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
+
+from .action_patch import ActionPatchCodec, replication_factor
+from .backbone import PatchWAMBackbone, backbone_config, load_flux2_transformer
+from .configuration_patchwam import PatchWAMConfig
+from .encoders import (
+    Flux2AutoencoderCodec,
+    HashedWordTextEncoder,
+    PatchImageCodec,
+    Qwen3TextEncoder,
+    TextFeatureCache,
+    check_camera_layout,
+    compose_cameras,
+)
+from .flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, token_mse
+from .layout import SequenceLayout
+
+TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+# Set while a saved policy is being loaded: its transformer weights come from model.safetensors,
+# so the pretrained FLUX.2 weights are not fetched again.
+_LOADING_CHECKPOINT = contextvars.ContextVar("patchwam_loading_checkpoint", default=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# Builders
+# ---------------------------------------------------------------------------------------------
+def build_image_codec(config: PatchWAMConfig) -> nn.Module:
+    if config.image_codec == "patch":
+        return PatchImageCodec(config.patch_size)
+    return Flux2AutoencoderCodec.from_pretrained(config.vae_path, config.vae_subfolder, TORCH_DTYPES[config.dtype])
+
+
+def build_text_encoder(config: PatchWAMConfig) -> nn.Module:
+    if config.text_encoder == "hashed":
+        return HashedWordTextEncoder(config.text_width, config.max_text_tokens)
+    return Qwen3TextEncoder.from_pretrained(
+        config.text_encoder_path,
+        config.text_encoder_subfolder,
+        config.tokenizer_subfolder,
+        config.text_layers,
+        config.max_text_tokens,
+        TORCH_DTYPES[config.dtype],
+    )
+
+
+def build_transformer(config: PatchWAMConfig, token_dim: int, text_dim: int) -> Flux2Transformer2DModel:
+    """The backbone: pretrained weights when configured (and not loading a checkpoint), else random."""
+    dtype = TORCH_DTYPES[config.dtype]
+    if config.uses_pretrained_backbone and not _LOADING_CHECKPOINT.get():
+        transformer = load_flux2_transformer(config.pretrained_backbone, config.pretrained_backbone_subfolder, dtype)
+    else:
+        cfg = backbone_config(config.backbone, token_dim, text_dim, **config.backbone_overrides)
+        transformer = Flux2Transformer2DModel(**cfg)
+        if dtype != torch.float32:
+            transformer = transformer.to(dtype)
+    if transformer.config.in_channels != token_dim:
+        raise ValueError(
+            f"The backbone takes tokens of width {transformer.config.in_channels}, but the image codec "
+            f"makes tokens of width {token_dim}. Use the matching codec (the FLUX.2 autoencoder for "
+            "pretrained FLUX.2 weights) or `--policy.pretrained_backbone=random`."
+        )
+    if transformer.config.joint_attention_dim != text_dim:
+        raise ValueError(
+            f"The text encoder gives features of width {text_dim}, but the backbone expects "
+            f"joint_attention_dim={transformer.config.joint_attention_dim}. Use the text encoder the "
+            "backbone was trained with (Qwen3-4B layers 9, 18, 27 for FLUX.2 [klein] 4B), or a random "
+            "backbone whose width follows the text encoder."
+        )
+    return transformer
+
+
+# ---------------------------------------------------------------------------------------------
+# The method
+# ---------------------------------------------------------------------------------------------
+class PatchWAMModel(nn.Module):
+    """Prefix, joint velocity, flow-matching loss and Euler sampling (paper Eq. 3-12)."""
+
+    def __init__(self, config: PatchWAMConfig, transformer: Flux2Transformer2DModel, layout: SequenceLayout,
+                 state_dim: int, action_dim: int):
+        super().__init__()
+        self.config = config
+        self.layout = layout
+        self.backbone = PatchWAMBackbone(transformer, layout)
+        self.codec = ActionPatchCodec(action_dim, self.backbone.token_dim, config.action_scale)
+        self.state_proj = nn.Linear(state_dim, self.backbone.text_dim)  # h_s = W_s s
+        self.loss_weight = NoiseLevelWeight(config.time_shift)
+
+    def text_block(self, text_features: Tensor, text_lengths: Tensor, state: Tensor) -> Tensor:
+        """``[h_l ; h_s]`` in T + 1 slots: the state token directly after the valid text tokens."""
+        slot = self.layout.state_slot_onehot(text_lengths).to(text_features.dtype)  # (B, T + 1)
+        padded = F.pad(text_features, (0, 0, 0, 1))
+        h_s = self.state_proj(state.to(self.state_proj.weight.dtype)).to(padded.dtype)
+        return padded * (1 - slot[..., None]) + slot[..., None] * h_s[:, None, :]
+
+    def velocity(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, x: Tensor, u: Tensor,
+                 sigma: Tensor) -> tuple[Tensor, Tensor]:
+        """``(v_x, v_u) = v_theta(x_sigma, u_sigma, sigma; c)`` (Eq. 3)."""
+        out = self.backbone(text_block, torch.cat([x_ref, x, u], dim=1), sigma, mask).float()
+        n = self.layout.num_frame_tokens
+        return out[:, n : 2 * n], out[:, 2 * n :]
+
+    def loss(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, x0: Tensor, actions: Tensor,
+             action_is_pad: Tensor) -> tuple[Tensor, dict[str, float]]:
+        """Eq. 10: ``E[w(sigma)(lambda_x MSE(v_x, eps_x - x0) + lambda_u MSE_valid(v_u, eps_u - u0))]``."""
+        u0 = self.codec.encode(actions)
+        sigma = sample_sigma(x0.shape[0], self.config.time_shift, device=x0.device)  # shared by both groups
+        eps_x, eps_u = torch.randn_like(x0), torch.randn_like(u0)
+        v_x, v_u = self.velocity(text_block, mask, x_ref, add_noise(x0, eps_x, sigma), add_noise(u0, eps_u, sigma), sigma)
+        loss_x = token_mse(v_x, eps_x - x0)
+        loss_u = token_mse(v_u, eps_u - u0, valid=~action_is_pad)
+        w = self.loss_weight(sigma)
+        c = self.config
+        loss = (w * (c.loss_weight_future * loss_x + c.loss_weight_action * loss_u)).mean()
+        return loss, {"loss_x": loss_x.mean().item(), "loss_u": loss_u.mean().item()}
+
+    @torch.no_grad()
+    def sample(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, num_steps: int,
+               noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Denoise ``[x_1 ; u_1] ~ N(0, I)`` jointly with K Euler steps; returns (actions, future tokens)."""
+        B, n, D = x_ref.shape
+        H = self.layout.horizon
+        if noise is None:
+            noise = torch.randn(B, n + H, D, device=x_ref.device)
+        elif noise.shape != (B, n + H, D):
+            raise ValueError(f"`noise` must have shape {(B, n + H, D)} ([x_1 ; u_1]), got {tuple(noise.shape)}.")
+        x, u = euler_solve(
+            lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma),
+            [noise[:, :n].float(), noise[:, n:].float()],
+            num_steps,
+            self.config.time_shift,
+        )
+        return self.codec.decode(u), x
+
+
+# ---------------------------------------------------------------------------------------------
+# The LeRobot policy
+# ---------------------------------------------------------------------------------------------
+class PatchWAMPolicy(PreTrainedPolicy):
+    """PatchWAM (``--policy.type=patchwam``)."""
+
+    config_class = PatchWAMConfig
+    name = "patchwam"
+
+    def __init__(self, config: PatchWAMConfig, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        image_codec, text_encoder = build_image_codec(config), build_text_encoder(config)
+        layout_cams = config.resolved_camera_layout
+        check_camera_layout(layout_cams, config.image_size, image_codec.downsample)
+        action_dim = config.action_feature.shape[0]
+        replication_factor(action_dim, image_codec.token_dim)
+        # Frozen encoders live outside the module tree: not trained, not in model.safetensors.
+        # `_apply` moves them with the policy.
+        self._frozen = {"image_codec": image_codec, "text_encoder": text_encoder}
+        self.text_features = TextFeatureCache(text_encoder, config.max_text_tokens)
+        H, W = config.image_size
+        d = image_codec.downsample
+        layout = SequenceLayout(config.max_text_tokens, (H // d, W // d), config.chunk_size, config.attention)
+        transformer = build_transformer(config, image_codec.token_dim, text_encoder.width)
+        self.model = self._build_model(config, transformer, layout, config.robot_state_feature.shape[0], action_dim)
+        self.reset()
+
+    def _build_model(self, config, transformer, layout, state_dim, action_dim) -> nn.Module:
+        return PatchWAMModel(config, transformer, layout, state_dim, action_dim)
+
+    @classmethod
+    def from_pretrained(cls, *args, **kwargs):
+        token = _LOADING_CHECKPOINT.set(True)
+        try:
+            return super().from_pretrained(*args, **kwargs)
+        finally:
+            _LOADING_CHECKPOINT.reset(token)
+
+    def _apply(self, fn, recurse=True):
+        super()._apply(fn, recurse)
+        for module in self._frozen.values():
+            module._apply(fn, recurse)
+        return self
+
+    @property
+    def image_codec(self) -> nn.Module:
+        return self._frozen["image_codec"]
+
+    @property
+    def layout(self) -> SequenceLayout:
+        return self.model.layout
+
+    # ---- batch -> tokens ---------------------------------------------------------------------
+    def _compose(self, batch: dict, index: int | None) -> Tensor:
+        """The composed camera image at window index ``index`` (None: the batch has no time axis)."""
+        images = {k: batch[k] if index is None else batch[k][:, index] for k in self.config.camera_keys}
+        return compose_cameras(images, self.config.resolved_camera_layout, self.config.image_size)
+
+    def _has_time_axis(self, batch: dict) -> bool:
+        return batch[self.config.camera_keys[0]].ndim == 5
+
+    def _prefix(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
+        """``c``: the text block with the state token, the attention mask, and ``x_ref``."""
+        timed = self._has_time_axis(batch)
+        state = batch[OBS_STATE][:, 0] if timed else batch[OBS_STATE]
+        B, device = state.shape[0], state.device
+        tasks = batch.get("task")
+        tasks = [tasks] * B if isinstance(tasks, str) else list(tasks) if tasks is not None else [""] * B
+        if len(tasks) != B:
+            raise ValueError(f"The batch has {B} samples but {len(tasks)} task strings.")
+        feats, lengths = self.text_features(tasks, device)
+        text_block = self.model.text_block(feats, lengths, state)
+        mask = self.layout.attention_mask(lengths)
+        with torch.no_grad():
+            x_ref = self.image_codec.encode(self._compose(batch, 0 if timed else None))
+        return text_block, mask, x_ref
+
+    # ---- LeRobot interface -------------------------------------------------------------------
+    def get_optim_params(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self):
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        self.last_future_tokens: Tensor | None = None
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        if not self._has_time_axis(batch):
+            raise ValueError(
+                "Training needs each camera at two times (the current frame and the frame H steps ahead): "
+                "load the dataset with this config's `observation_delta_indices`, as lerobot-train does."
+            )
+        text_block, mask, x_ref = self._prefix(batch)
+        with torch.no_grad():
+            x0 = self.image_codec.encode(self._compose(batch, -1))
+        actions = batch[ACTION]
+        pad = batch.get("action_is_pad")
+        if pad is None:
+            pad = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
+        return self.model.loss(text_block, mask, x_ref, x0, actions.float(), pad)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
+        """(B, H, A) normalised actions; the predicted future-frame tokens go to ``last_future_tokens``."""
+        text_block, mask, x_ref = self._prefix(batch)
+        actions, future = self.model.sample(text_block, mask, x_ref, self.config.num_inference_steps, noise)
+        self.last_future_tokens = future
+        return actions
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
+        if not self._action_queue:
+            chunk = self.predict_action_chunk(batch, noise=noise)[:, : self.config.n_action_steps]
+            self._action_queue.extend(chunk.transpose(0, 1))
+        return self._action_queue.popleft()
+
+    @torch.no_grad()
+    def decode_future(self, tokens: Tensor | None = None) -> Tensor:
+        """RGB (B, 3, H, W) in [0, 1] of predicted future-frame tokens (for previews, not control)."""
+        tokens = self.last_future_tokens if tokens is None else tokens
+        if tokens is None:
+            raise ValueError("No future frame has been predicted yet: call `predict_action_chunk` first.")
+        return self.image_codec.decode(tokens, self.layout.grid)

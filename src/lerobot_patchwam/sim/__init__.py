@@ -1,0 +1,1 @@
+"""What PatchWAM needs to make its own demonstration data in a simulator."""

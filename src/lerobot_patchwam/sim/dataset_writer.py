@@ -1,0 +1,51 @@
+"""Write episodes into a LeRobotDataset v3 without ever leaving a half-written dataset behind.
+
+Episodes are written to a temporary folder beside the target root and moved into place only after
+``finalize``; an existing root is refused unless ``overwrite`` is set, and then it is replaced only
+once the new dataset is complete.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+
+@contextmanager
+def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, overwrite: bool = False,
+                   use_videos: bool = False) -> Iterator[LeRobotDataset]:
+    """Yield a dataset being recorded in a temporary folder; move it to ``root`` on success."""
+    root = Path(root)
+    if root.exists() and not overwrite:
+        raise FileExistsError(
+            f"The dataset root {root} already exists. Choose another root, or pass overwrite=True "
+            "(`--overwrite` on the command line) to replace it once the new dataset is complete."
+        )
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
+    try:
+        dataset = LeRobotDataset.create(repo_id, fps, features, root=staging / "ds", use_videos=use_videos)
+        yield dataset
+        dataset.finalize()
+        if root.exists():
+            shutil.rmtree(root)
+        (staging / "ds").rename(root)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def write_episodes(dataset: LeRobotDataset, episodes: Iterable[list[dict]]) -> int:
+    """Add each episode's frames (dicts of feature -> value, with ``task``) and save it."""
+    count = 0
+    for frames in episodes:
+        for frame in frames:
+            dataset.add_frame({k: (np.asarray(v) if k != "task" else v) for k, v in frame.items()})
+        dataset.save_episode()
+        count += 1
+    return count
