@@ -60,3 +60,39 @@ def make_dataset(root: Path, episodes=2, length=24, action_dim=14, state_dim=14,
     with atomic_dataset("local/tiny", root, fps=50, features=features) as ds:
         write_episodes(ds, (episode() for _ in range(episodes)))
     return root
+
+
+def save_tiny_flux2_klein(root: Path, words=("pick", "up", "the", "cube", "open", "drawer")) -> Path:
+    """A FLUX.2 [klein]-shaped folder (vae/, text_encoder/, tokenizer/) with tiny random models."""
+    from diffusers import AutoencoderKLFlux2
+    from tokenizers import Tokenizer, models, pre_tokenizers
+    from transformers import PreTrainedTokenizerFast, Qwen3Config, Qwen3ForCausalLM
+
+    torch.manual_seed(0)
+    vae = AutoencoderKLFlux2(
+        down_block_types=("DownEncoderBlock2D",) * 2,
+        up_block_types=("UpDecoderBlock2D",) * 2,
+        block_out_channels=(8, 16),
+        layers_per_block=1,
+        latent_channels=4,
+        norm_num_groups=4,
+    )
+    vae.save_pretrained(root / "vae")
+
+    specials = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "[UNK]", "user", "assistant"]
+    vocab = {w: i for i, w in enumerate([*specials, *words])}
+    tok = Tokenizer(models.WordLevel(vocab, unk_token="[UNK]"))
+    tok.pre_tokenizer = pre_tokenizers.Whitespace()
+    fast = PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="[UNK]", pad_token="<|endoftext|>")
+    fast.chat_template = (
+        "{% for m in messages %}<|im_start|> {{ m['role'] }} {{ m['content'] }} <|im_end|> {% endfor %}"
+        "{% if add_generation_prompt %}<|im_start|> assistant {% endif %}"
+    )
+    fast.save_pretrained(root / "tokenizer")
+
+    cfg = Qwen3Config(
+        vocab_size=len(vocab), hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+        num_attention_heads=2, num_key_value_heads=1, head_dim=16, max_position_embeddings=256,
+    )
+    Qwen3ForCausalLM(cfg).save_pretrained(root / "text_encoder")
+    return root

@@ -1,0 +1,58 @@
+"""The real LeRobot CLIs: plugin discovery, training a few steps, evaluating in a MuJoCo env."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from helpers import make_dataset
+
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+
+
+def run(*args, timeout=600):
+    proc = subprocess.run([str(BIN / args[0]), *args[1:]], env=ENV, capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout + proc.stderr
+
+
+def test_plugin_is_discovered_from_pip_install_alone():
+    assert "patchwam" in run("lerobot-train", "--help")
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    data = make_dataset(tmp / "data", episodes=2, length=24)
+    out = tmp / "train"
+    log = run(
+        "lerobot-train", "--policy.type=patchwam", "--policy.preset=tiny", "--policy.num_single_layers=2",
+        "--dataset.repo_id=local/tiny", f"--dataset.root={data}", "--policy.push_to_hub=false",
+        "--policy.device=cpu", "--steps=3", "--batch_size=2", "--num_workers=0", "--save_freq=3",
+        "--log_freq=1", "--wandb.enable=false", f"--output_dir={out}",
+    )
+    return out / "checkpoints" / "last" / "pretrained_model", log
+
+
+def test_train_writes_a_checkpoint_with_the_preset_and_the_override(trained):
+    ckpt, log = trained
+    assert "loss_x" in log and "loss_u" in log
+    cfg = json.loads((ckpt / "config.json").read_text())
+    assert cfg["type"] == "patchwam" and cfg["preset"] == "tiny"
+    assert cfg["backbone"] == "tiny" and cfg["num_single_layers"] == 2 and cfg["patch_size"] == 8
+    for name in ("model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"):
+        assert (ckpt / name).is_file()
+
+
+def test_eval_runs_an_aloha_episode(trained, tmp_path):
+    ckpt, _ = trained
+    run(
+        "lerobot-eval", f"--policy.path={ckpt}", "--env.type=aloha", "--env.episode_length=4",
+        "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu", f"--output_dir={tmp_path}",
+    )
+    info = json.loads((tmp_path / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1
+    assert "pc_success" in info["overall"]
