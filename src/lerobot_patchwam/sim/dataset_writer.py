@@ -7,6 +7,7 @@ once the new dataset is complete.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
@@ -29,6 +30,7 @@ def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, ove
         )
     root.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
+    dataset = None
     try:
         dataset = LeRobotDataset.create(repo_id, fps, features, root=staging / "ds", use_videos=use_videos)
         yield dataset
@@ -37,6 +39,11 @@ def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, ove
             shutil.rmtree(root)
         (staging / "ds").rename(root)
     finally:
+        if dataset is not None:
+            # Close the writers now: LeRobot's writers finalise themselves when garbage collected,
+            # which would otherwise write files into the staging folder after it is removed.
+            with contextlib.suppress(Exception):
+                dataset.finalize()
         shutil.rmtree(staging, ignore_errors=True)
 
 

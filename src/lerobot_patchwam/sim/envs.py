@@ -1,7 +1,10 @@
-"""Env types this package registers with LeRobot (``--env.type=...``).
+"""Env types this package registers with LeRobot: ``--env.type=patchwam_metaworld`` and
+``--env.type=patchwam_fetch``.
 
-Only configurations live here, so that importing the plugin stays cheap; each simulator is imported
-when its envs are created.
+Only configurations live here, so that importing the plugin stays cheap; each simulator is
+imported when its envs are created. Both keep LeRobot's MetaWorld conventions: the camera as
+``observation.image``, a 4-d ``agent_pos`` as ``observation.state``, 4-d actions, ``is_success``,
+and a natural-language ``task_description``.
 """
 
 from __future__ import annotations
@@ -14,19 +17,14 @@ from lerobot.envs.configs import EnvConfig, _make_vec_env_cls
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
 
-@EnvConfig.register_subclass("patchwam_metaworld")
 @dataclass
-class PatchWAMMetaworldEnvConfig(EnvConfig):
-    """MetaWorld with a chosen render size and cheap rendering (see the module docstring)."""
-
-    task: str = "drawer-open-v3"
+class _PixelsAgentPosEnvConfig(EnvConfig):
+    task: str = ""
     fps: int = 80
     episode_length: int = 200
     observation_height: int = 128
     observation_width: int = 128
-    cheap_render: bool = True
-    obs_type: str = "pixels_agent_pos"
-    render_mode: str = "rgb_array"
+    cheap_render: bool = True  # no shadows, no multisampling, no reflections
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,))}
     )
@@ -47,19 +45,48 @@ class PatchWAMMetaworldEnvConfig(EnvConfig):
             "observation_width": self.observation_width,
             "cheap_render": self.cheap_render,
             "max_episode_steps": self.episode_length,
-            "obs_type": self.obs_type,
-            "render_mode": self.render_mode,
         }
 
-    def create_envs(self, n_envs: int, use_async_envs: bool = False):
-        from .metaworld import CheapMetaworldEnv, check_task
+    def env_class(self):
+        raise NotImplementedError
 
-        env_cls = _make_vec_env_cls(use_async_envs, n_envs)
-        tasks = [check_task(t.strip()) for t in self.task.split(",") if t.strip()]
+    def create_envs(self, n_envs: int, use_async_envs: bool = False):
+        env_cls, sim_env = _make_vec_env_cls(use_async_envs, n_envs), self.env_class()
+        tasks = [t.strip() for t in self.task.split(",") if t.strip()]
         kwargs = self.gym_kwargs
         return {
-            "metaworld": {
-                i: env_cls([(lambda t=task: CheapMetaworldEnv(t, **kwargs)) for _ in range(n_envs)])
+            self.type: {
+                i: env_cls([(lambda t=task: sim_env(t, **kwargs)) for _ in range(n_envs)])
                 for i, task in enumerate(tasks)
             }
         }
+
+
+@EnvConfig.register_subclass("patchwam_metaworld")
+@dataclass
+class PatchWAMMetaworldEnvConfig(_PixelsAgentPosEnvConfig):
+    """MetaWorld with a chosen render size and cheap rendering (about 8 ms a step at 128x128)."""
+
+    task: str = "drawer-open-v3"
+    fps: int = 80
+    episode_length: int = 200
+
+    def env_class(self):
+        from .metaworld import CheapMetaworldEnv
+
+        return CheapMetaworldEnv
+
+
+@EnvConfig.register_subclass("patchwam_fetch")
+@dataclass
+class PatchWAMFetchEnvConfig(_PixelsAgentPosEnvConfig):
+    """gymnasium-robotics Fetch (FetchReach, FetchPush, FetchPickAndPlace); 50-step episodes."""
+
+    task: str = "FetchPickAndPlace"
+    fps: int = 25
+    episode_length: int = 50
+
+    def env_class(self):
+        from .fetch import FetchEnv
+
+        return FetchEnv

@@ -43,7 +43,7 @@ class CheapMetaworldEnv(MetaworldEnv):
 
     def __init__(self, task: str, observation_height: int = 128, observation_width: int = 128,
                  cheap_render: bool = True, max_episode_steps: int = 200, obs_type: str = "pixels_agent_pos",
-                 render_mode: str = "rgb_array"):
+                 render_mode: str = "rgb_array", **_):
         super().__init__(
             task=check_task(task), obs_type=obs_type, render_mode=render_mode,
             observation_height=observation_height, observation_width=observation_width,

@@ -1,0 +1,306 @@
+"""``patchwam-demo``: the whole loop on a CPU, with a report a person wants to look at.
+
+1. record scripted-expert demonstrations of a MetaWorld task (and a few held-out episodes);
+2. train the small CPU PatchWAM preset from ``configs/`` with ``lerobot-train``;
+3. evaluate it with ``lerobot-eval`` and, in the same run and on the same seeds, a zero-action
+   baseline;
+4. measure the world-model half on the held-out episodes: PSNR and SSIM of the predicted frame
+   16 steps ahead against the real one, next to the copy baseline "the future equals the present";
+5. write ``report/``: ``report.md``, ``results.json``, the learning curve, a future-frame preview,
+   the evaluation videos LeRobot wrote, and the exact commands that were run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+IMAGE_KEY = "observation.image"
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).parent / name)
+
+
+class CommandLog:
+    """Runs commands, keeps their output, and writes them to ``commands.sh``."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.lines = ["#!/usr/bin/env bash", "# The commands patchwam-demo ran, in order.", "set -e"]
+
+    def note(self, line: str) -> None:
+        self.lines.append(line)
+        self.path.write_text("\n".join(self.lines) + "\n")
+
+    def run(self, args: list[str], log_file: Path) -> str:
+        self.note(" ".join(shlex.quote(a) for a in args))
+        env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
+               "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        with open(log_file, "w") as f:
+            proc = subprocess.run(args, stdout=f, stderr=subprocess.STDOUT, env=env, text=True)
+        out = log_file.read_text()
+        if proc.returncode != 0:
+            raise RuntimeError(f"`{args[0]}` failed (exit {proc.returncode}); its output is in {log_file}:\n{out[-3000:]}")
+        return out
+
+
+# ---- training curve ----------------------------------------------------------------------------
+_LOG_RE = re.compile(r"step:(\S+) .*? loss:([\d.]+).*?loss_x:([\d.]+) loss_u:([\d.]+)")
+
+
+def parse_training_log(text: str, log_freq: int) -> list[dict]:
+    """(step, loss, loss_x, loss_u) from lerobot-train's log lines, one per ``log_freq`` steps."""
+    rows = []
+    for i, m in enumerate(_LOG_RE.finditer(text)):
+        rows.append({"step": (i + 1) * log_freq, "loss": float(m[2]), "loss_x": float(m[3]), "loss_u": float(m[4])})
+    return rows
+
+
+def plot_learning_curve(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    steps = [r["step"] for r in rows]
+    for key, label in (("loss", "weighted loss"), ("loss_x", "future-frame MSE"), ("loss_u", "action MSE")):
+        ax.plot(steps, [r[key] for r in rows], label=label)
+    ax.set_xlabel("update")
+    ax.set_ylabel("training loss")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---- zero-action baseline ----------------------------------------------------------------------
+def zero_action_success(task: str, image_size: int, episodes: int, start_seed: int, episode_length: int) -> float:
+    """Success rate of doing nothing, on the seeds lerobot-eval uses (start_seed, start_seed + 1, ...)."""
+    from .sim.metaworld import CheapMetaworldEnv
+
+    env = CheapMetaworldEnv(task, image_size, image_size, max_episode_steps=episode_length)
+    wins = 0
+    try:
+        for ep in range(episodes):
+            env.reset(seed=start_seed + ep)
+            for _ in range(episode_length):
+                _, _, terminated, truncated, info = env.step(np.zeros(4, dtype=np.float32))
+                if info.get("is_success") or terminated or truncated:
+                    break
+            wins += bool(info.get("is_success"))
+    finally:
+        env.close()
+    return wins / episodes
+
+
+# ---- the world-model half ----------------------------------------------------------------------
+@torch.no_grad()
+def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, seed: int = 0,
+                         preview_path: Path | None = None, preview_count: int = 4) -> dict:
+    """PSNR/SSIM of the predicted frame H steps ahead vs. the real one, and of the copy baseline."""
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from .metrics import psnr, ssim
+    from .modeling_patchwam import PatchWAMPolicy
+
+    policy = PatchWAMPolicy.from_pretrained(checkpoint)
+    policy.config.device = "cpu"
+    pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
+    meta = LeRobotDatasetMetadata("local/heldout", root=heldout_root)
+    ds = LeRobotDataset("local/heldout", root=heldout_root, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+    H = policy.config.chunk_size
+    # windows whose future frame lies inside the episode
+    idx = [i for i in range(0, len(ds), stride) if not bool(ds[i][f"{IMAGE_KEY}_is_pad"][1])]
+    torch.manual_seed(seed)
+    rows, preview = {"model": ([], []), "copy": ([], [])}, []
+    for start in range(0, len(idx), 16):
+        items = [ds[i] for i in idx[start : start + 16]]
+        batch = {k: torch.stack([it[k] for it in items]) for k in ("observation.state", IMAGE_KEY)}
+        batch["task"] = [it["task"] for it in items]
+        current, future = batch[IMAGE_KEY][:, 0], batch[IMAGE_KEY][:, 1]
+        obs = pre({"observation.state": batch["observation.state"][:, 0], IMAGE_KEY: current, "task": batch["task"]})
+        policy.reset()
+        policy.predict_action_chunk(obs)
+        predicted = policy.decode_future()
+        predicted = torch.nn.functional.interpolate(predicted, size=future.shape[-2:], mode="bilinear", antialias=True)
+        for name, guess in (("model", predicted), ("copy", current)):
+            rows[name][0].append(psnr(guess, future))
+            rows[name][1].append(ssim(guess, future))
+        if len(preview) < preview_count:
+            preview.extend(zip(current, predicted, future, strict=True))
+    result = {"windows": len(idx), "horizon": H}
+    for name, (p, s) in rows.items():
+        result[f"{name}_psnr"] = torch.cat(p).mean().item()
+        result[f"{name}_ssim"] = torch.cat(s).mean().item()
+    if preview_path is not None:
+        save_preview(preview[:preview_count], preview_path, H)
+    return result
+
+
+def save_preview(triples, path: Path, H: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(triples), 3, figsize=(6.6, 2.2 * len(triples)), squeeze=False)
+    titles = ("current frame", f"predicted, {H} steps ahead", f"real, {H} steps ahead")
+    for r, images in enumerate(triples):
+        for c, img in enumerate(images):
+            ax = axes[r][c]
+            ax.imshow(img.permute(1, 2, 0).clamp(0, 1).cpu().numpy(), interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(titles[c], fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---- the report --------------------------------------------------------------------------------
+def write_report(report: Path, results: dict) -> None:
+    r, wm = results, results["world_model"]
+    lines = [
+        f"# PatchWAM demo: {r['task']}",
+        "",
+        f"Trained the `{r['preset']}` preset for {r['steps']} updates (batch {r['batch_size']}) on "
+        f"{r['episodes']} scripted-expert episodes ({r['frames']} frames, {r['image_size']}x{r['image_size']}).",
+        "",
+        "## Control",
+        "",
+        "| policy | success | episodes |",
+        "|---|---|---|",
+        f"| PatchWAM | {100 * r['success_rate']:.0f}% | {r['eval_episodes']} |",
+        f"| zero action | {100 * r['zero_action_success_rate']:.0f}% | {r['eval_episodes']} |",
+        "",
+        f"Evaluated with `lerobot-eval` on `--env.type=patchwam_metaworld`, seeds {r['eval_seed']}.."
+        f"{r['eval_seed'] + r['eval_episodes'] - 1}; videos: `{r['videos']}`.",
+        "",
+        "## World model: the frame 16 steps ahead",
+        "",
+        f"On {wm['windows']} windows of {r['heldout_episodes']} held-out episodes:",
+        "",
+        "| prediction | PSNR (dB) | SSIM |",
+        "|---|---|---|",
+        f"| PatchWAM's predicted future frame | {wm['model_psnr']:.2f} | {wm['model_ssim']:.3f} |",
+        f"| copy of the current frame | {wm['copy_psnr']:.2f} | {wm['copy_ssim']:.3f} |",
+        "",
+        "![future frames](future_frames.png)",
+        "",
+        "## Learning curve",
+        "",
+        "![learning curve](learning_curve.png)",
+        "",
+        f"Wall time: record {r['time_record_s']:.0f} s, train {r['time_train_s']:.0f} s, "
+        f"evaluate {r['time_eval_s']:.0f} s, total {r['time_total_s']:.0f} s.",
+        "",
+        "The exact commands are in `commands.sh`.",
+    ]
+    (report / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="patchwam-demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--output", type=Path, default=Path("outputs/demo"))
+    p.add_argument("--config", type=Path, default=Path("configs/demo_drawer_open.json"),
+                   help="lerobot-train config (policy preset, steps, batch size)")
+    p.add_argument("--task", default="drawer-open-v3")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--heldout-episodes", type=int, default=5)
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--action-noise", type=float, default=0.1)
+    p.add_argument("--steps", type=int, default=None, help="override the config's number of updates")
+    p.add_argument("--batch-size", type=int, default=None, help="override the config's batch size")
+    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--eval-batch-size", type=int, default=10)
+    p.add_argument("--episode-length", type=int, default=200)
+    p.add_argument("--eval-seed", type=int, default=1000)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output folder's data")
+    args = p.parse_args(argv)
+
+    from .sim.record import record
+
+    t0 = time.time()
+    out = args.output.resolve()
+    report = out / "report"
+    report.mkdir(parents=True, exist_ok=True)
+    log = CommandLog(report / "commands.sh")
+    train_cfg = json.loads(args.config.read_text())
+    steps = args.steps or train_cfg["steps"]
+    batch_size = args.batch_size or train_cfg["batch_size"]
+    log_freq = train_cfg.get("log_freq", 25)
+
+    log.note(f"# record (python): patchwam-record --task {args.task} --episodes {args.episodes} "
+             f"--image-size {args.image_size} --action-noise {args.action_noise} --seed 0 --root {out / 'data'}")
+    data = record(args.task, out / "data", args.episodes, args.image_size, seed=0,
+                  action_noise=args.action_noise, overwrite=args.overwrite)
+    log.note(f"# record (python): patchwam-record --task {args.task} --episodes {args.heldout_episodes} "
+             f"--image-size {args.image_size} --seed 100000 --root {out / 'heldout'}")
+    record(args.task, out / "heldout", args.heldout_episodes, args.image_size, seed=100_000, overwrite=args.overwrite)
+    t_record = time.time()
+
+    train_dir = out / "train"
+    if train_dir.exists():
+        import shutil
+
+        shutil.rmtree(train_dir)
+    train_log = log.run([
+        _bin("lerobot-train"), f"--config_path={args.config.resolve()}", f"--dataset.root={out / 'data'}",
+        f"--dataset.repo_id=local/{args.task}", f"--steps={steps}", f"--batch_size={batch_size}",
+        f"--save_freq={steps}", f"--output_dir={train_dir}", "--policy.push_to_hub=false",
+    ], report / "train.log")
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    rows = parse_training_log(train_log, log_freq)
+    if rows:
+        plot_learning_curve(rows, report / "learning_curve.png")
+    t_train = time.time()
+
+    eval_dir = out / "eval"
+    log.run([
+        _bin("lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=patchwam_metaworld",
+        f"--env.task={args.task}", f"--env.observation_height={args.image_size}",
+        f"--env.observation_width={args.image_size}", f"--env.episode_length={args.episode_length}",
+        f"--eval.n_episodes={args.eval_episodes}", f"--eval.batch_size={args.eval_batch_size}",
+        "--eval.use_async_envs=false", f"--seed={args.eval_seed}", "--policy.device=cpu",
+        f"--output_dir={eval_dir}",
+    ], report / "eval.log")
+    eval_info = json.loads((eval_dir / "eval_info.json").read_text())
+    log.note(f"# zero-action baseline (python): same env and seeds, {args.eval_episodes} episodes")
+    zero = zero_action_success(args.task, args.image_size, args.eval_episodes, args.eval_seed, args.episode_length)
+    t_eval = time.time()
+
+    wm = future_frame_metrics(checkpoint, out / "heldout", preview_path=report / "future_frames.png")
+    results = {
+        "task": args.task, "preset": train_cfg["policy"].get("preset"), "steps": steps, "batch_size": batch_size,
+        "episodes": data["episodes"], "frames": data["frames"], "image_size": args.image_size,
+        "heldout_episodes": args.heldout_episodes, "eval_episodes": args.eval_episodes, "eval_seed": args.eval_seed,
+        "success_rate": eval_info["overall"]["pc_success"] / 100, "zero_action_success_rate": zero,
+        "videos": str(eval_dir / "videos"), "world_model": wm, "learning_curve": rows,
+        "time_record_s": t_record - t0, "time_train_s": t_train - t_record, "time_eval_s": t_eval - t_train,
+        "time_total_s": time.time() - t0, "checkpoint": str(checkpoint),
+    }
+    (report / "results.json").write_text(json.dumps(results, indent=2))
+    write_report(report, results)
+    print(f"PatchWAM success {100 * results['success_rate']:.0f}% vs zero action {100 * zero:.0f}%; "
+          f"future frame PSNR {wm['model_psnr']:.2f} dB vs copy {wm['copy_psnr']:.2f} dB. Report: {report}")
+
+
+if __name__ == "__main__":
+    main()

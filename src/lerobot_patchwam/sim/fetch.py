@@ -1,0 +1,136 @@
+"""gymnasium-robotics Fetch tasks (Reach, Push, PickAndPlace) with LeRobot's observation layout.
+
+The env renders one camera that frames the table, the object and the goal marker, and returns
+``{"pixels": HxWx3 uint8, "agent_pos": [gripper x, y, z, finger opening]}``, 4-d actions in
+[-1, 1] (gripper displacement and finger command), ``is_success`` in ``info`` and a task
+description; episodes last 50 steps. ``expert_action()`` is a scripted expert that reads the
+gripper and object positions and the goal from the full observation.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .metaworld import make_cheap
+
+FETCH_IDS = {"FetchReach": "FetchReach-v4", "FetchPush": "FetchPush-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4"}
+DESCRIPTIONS = {
+    "FetchReach": "Move the gripper to the red target",
+    "FetchPush": "Push the block to the red target",
+    "FetchPickAndPlace": "Pick up the block and place it at the red target",
+}
+# A camera in front of the robot, looking down at the table (the object's and goal's range).
+CAMERA = {"distance": 1.1, "azimuth": 180.0, "elevation": -45.0, "lookat": np.array([1.3, 0.75, 0.45])}
+
+
+def check_task(task: str) -> str:
+    if task not in FETCH_IDS:
+        raise ValueError(f"Unknown Fetch task {task!r}. Valid tasks: {', '.join(FETCH_IDS)}.")
+    return task
+
+
+class FetchEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, task: str, observation_height: int = 128, observation_width: int = 128,
+                 cheap_render: bool = True, max_episode_steps: int = 50, **_: Any):
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+        self.task = check_task(task)
+        self.task_description = DESCRIPTIONS[task]
+        self._env = gym.make(
+            FETCH_IDS[task], render_mode="rgb_array", width=observation_width, height=observation_height,
+            max_episode_steps=max_episode_steps, default_camera_config=CAMERA,
+        )
+        if cheap_render:
+            make_cheap(self._env.unwrapped.model)
+        self._max_episode_steps = max_episode_steps
+        self.observation_space = spaces.Dict({
+            "pixels": spaces.Box(0, 255, (observation_height, observation_width, 3), np.uint8),
+            "agent_pos": spaces.Box(-10.0, 10.0, (4,), np.float64),
+        })
+        self.action_space = spaces.Box(-1, 1, (4,), np.float32)
+        self._raw = None
+        self._phase = 0
+
+    def _format(self, raw: dict) -> dict:
+        self._raw = raw
+        o = raw["observation"]
+        return {"pixels": self._env.render().copy(), "agent_pos": np.concatenate([o[:3], [o[9] + o[10] if len(o) > 10 else o[3] + o[4]]])}
+
+    def reset(self, seed: int | None = None, **kwargs):
+        super().reset(seed=seed)
+        raw, info = self._env.reset(seed=seed)
+        self._phase = 0
+        return self._format(raw), {"is_success": False}
+
+    def step(self, action: np.ndarray):
+        raw, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float32))
+        success = bool(info.get("is_success", 0.0))
+        info = {"is_success": success, "task": self.task}
+        obs = self._format(raw)
+        terminated = terminated or success
+        if terminated or truncated:
+            info["final_info"] = {"task": self.task, "is_success": success}
+        return obs, float(reward), terminated, truncated, info
+
+    def render(self) -> np.ndarray:
+        return self._env.render()
+
+    def close(self) -> None:
+        self._env.close()
+
+    # ---- scripted experts --------------------------------------------------------------------
+    def expert_action(self) -> np.ndarray:
+        o, goal = self._raw["observation"], self._raw["desired_goal"]
+        grip = o[:3]
+        if self.task == "FetchReach":
+            return _toward(grip, goal, 1.0)
+        obj = o[3:6]
+        if self.task == "FetchPush":
+            return self._push(grip, obj, goal)
+        return self._pick_and_place(grip, obj, goal, fingers=o[9] + o[10])
+
+    def _push(self, grip, obj, goal):
+        direction = goal[:2] - obj[:2]
+        direction = direction / (np.linalg.norm(direction) + 1e-8)
+        behind = np.array([*(obj[:2] - 0.06 * direction), obj[2]])
+        if self._phase == 0:  # above the spot behind the block
+            target = behind + [0, 0, 0.05]
+            if np.linalg.norm(grip[:2] - target[:2]) < 0.01:
+                self._phase = 1
+            return _toward(grip, target, -1.0)
+        if self._phase == 1:  # down beside the table surface
+            if abs(grip[2] - behind[2]) < 0.01:
+                self._phase = 2
+            return _toward(grip, np.array([*behind[:2], behind[2]]), -1.0)
+        # push through the block toward the goal, re-aligning if the block slid sideways
+        if np.linalg.norm(grip[:2] - (obj[:2] - 0.05 * direction)) > 0.04:
+            self._phase = 0
+        return _toward(grip, np.array([*(goal[:2] - 0.03 * direction), behind[2]]), -1.0, gain=6.0)
+
+    def _pick_and_place(self, grip, obj, goal, fingers):
+        above = obj + [0, 0, 0.05]
+        if self._phase == 0:  # open, above the block
+            if np.linalg.norm(grip[:2] - obj[:2]) < 0.008:
+                self._phase = 1
+            return _toward(grip, above, 1.0)
+        if self._phase == 1:  # descend around it
+            if abs(grip[2] - obj[2]) < 0.006:
+                self._phase = 2
+            return _toward(grip, obj, 1.0)
+        if self._phase == 2:  # close
+            if fingers < 0.055:
+                self._phase = 3
+            return np.array([0, 0, 0, -1.0], dtype=np.float32)
+        return _toward(grip, goal, -1.0)  # carry it to the goal
+
+
+def _toward(pos, target, gripper: float, gain: float = 10.0) -> np.ndarray:
+    delta = np.clip(gain * (np.asarray(target) - pos), -1, 1)
+    return np.array([*delta, gripper], dtype=np.float32)

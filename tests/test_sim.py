@@ -1,0 +1,112 @@
+"""Recording demonstrations, and the whole loop through the real CLIs on both simulators."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_patchwam.sim import record as record_module
+from lerobot_patchwam.sim.record import record
+from lerobot_patchwam.sim.tasks import make_expert_env
+
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+
+
+def run(*args):
+    proc = subprocess.run([str(BIN / args[0]), *args[1:]], env=ENV, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout + proc.stderr
+
+
+def test_metaworld_expert_succeeds_on_the_default_task():
+    env, spec = make_expert_env("drawer-open-v3", 32)
+    wins = 0
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        assert obs["pixels"].shape == (32, 32, 3) and obs["agent_pos"].shape == (4,)
+        for _ in range(spec.max_steps):
+            obs, _, terminated, truncated, info = env.step(env.expert_action())
+            if info["is_success"] or terminated or truncated:
+                break
+        wins += info["is_success"]
+    env.close()
+    assert wins == 3
+
+
+@pytest.mark.parametrize("task", ["FetchReach", "FetchPickAndPlace"])
+def test_fetch_experts_succeed(task):
+    env, spec = make_expert_env(task, 32)
+    wins = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(spec.max_steps):
+            _, _, terminated, truncated, info = env.step(env.expert_action())
+            if terminated or truncated:
+                break
+        wins += info["is_success"]
+    env.close()
+    assert wins == 3
+
+
+def test_recorder_writes_clean_actions_with_the_task_and_refuses_an_existing_root(tmp_path):
+    summary = record("FetchReach", tmp_path / "ds", episodes=2, image_size=32, action_noise=0.3, progress=False)
+    assert summary["episodes"] == 2
+    ds = LeRobotDataset("local/ds", root=tmp_path / "ds")
+    assert ds.num_episodes == 2 and ds.meta.features["observation.image"]["dtype"] == "image"
+    item = ds[0]
+    assert item["task"] == "Move the gripper to the red target"
+    assert item["observation.image"].shape == (3, 32, 32)
+    # the recorded action is the clean expert action, so it lies in [-1, 1] and is not noisy
+    actions = np.stack([ds[i]["action"].numpy() for i in range(len(ds))])
+    assert np.abs(actions).max() <= 1.0
+    with pytest.raises(FileExistsError, match="already exists"):
+        record("FetchReach", tmp_path / "ds", episodes=1, image_size=32, progress=False)
+    assert LeRobotDataset("local/ds", root=tmp_path / "ds").num_episodes == 2  # untouched
+
+
+def test_an_interrupted_recording_leaves_nothing_behind(tmp_path, monkeypatch):
+    calls = []
+    real_rollout = record_module.rollout
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_rollout(*args, **kwargs)
+
+    monkeypatch.setattr(record_module, "rollout", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        record("FetchReach", tmp_path / "ds", episodes=3, image_size=32, progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_task_name_lists_the_valid_ones(tmp_path):
+    proc = subprocess.run([str(BIN / "patchwam-record"), "--task", "drawer-opn", "--root", str(tmp_path / "x")],
+                          env=ENV, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Unknown task 'drawer-opn'" in proc.stderr and "drawer-open-v3" in proc.stderr and "FetchPush" in proc.stderr
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(
+    ("task", "env_type"), [("drawer-open-v3", "patchwam_metaworld"), ("FetchReach", "patchwam_fetch")]
+)
+def test_record_train_eval_through_the_real_clis(tmp_path, task, env_type):
+    data = tmp_path / "data"
+    run("patchwam-record", "--task", task, "--episodes", "2", "--image-size", "32", "--max-steps", "30",
+        "--keep-failures", "--root", str(data))
+    run("lerobot-train", "--policy.type=patchwam", "--policy.preset=tiny", "--dataset.repo_id=local/x",
+        f"--dataset.root={data}", "--policy.push_to_hub=false", "--policy.device=cpu", "--steps=2",
+        "--batch_size=2", "--num_workers=0", "--save_freq=2", "--wandb.enable=false", f"--output_dir={tmp_path / 'train'}")
+    ckpt = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    run("lerobot-eval", f"--policy.path={ckpt}", f"--env.type={env_type}", f"--env.task={task}",
+        "--env.observation_height=32", "--env.observation_width=32", "--env.episode_length=5",
+        "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}")
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1
