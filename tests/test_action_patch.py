@@ -59,3 +59,16 @@ def test_action_wider_than_token_is_an_error():
         encode_actions(torch.zeros(20), 16)
     with pytest.raises(ValueError, match="alpha"):
         ActionPatchCodec(4, 16, alpha=0.0)
+
+
+def test_learned_linear_control_starts_as_the_fixed_codec():
+    from lerobot_patchwam.action_patch import LearnedLinearCodec
+
+    learned = LearnedLinearCodec(14, 128)
+    assert sum(p.numel() for p in learned.parameters()) == 3_726  # the paper's count, biases included
+    a = torch.randn(4, 16, 14)
+    u = torch.randn(4, 16, 128)
+    with torch.no_grad():
+        torch.testing.assert_close(learned.encode(a), encode_actions(a, 128))
+        torch.testing.assert_close(learned.decode(u), decode_actions(u, 14), atol=1e-6, rtol=1e-5)
+    assert all(p.requires_grad for p in learned.parameters())

@@ -20,35 +20,40 @@ def run(*args, timeout=600):
 
 
 def test_plugin_is_discovered_from_pip_install_alone():
-    assert "patchwam" in run("lerobot-train", "--help")
+    help_text = run("lerobot-train", "--help")
+    assert "patchwam" in help_text and "patchwam_dual" in help_text
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("cli")
-    data = make_dataset(tmp / "data", episodes=2, length=24)
-    out = tmp / "train"
+def dataset(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("cli") / "data", episodes=2, length=24)
+
+
+@pytest.fixture(scope="module", params=["patchwam", "patchwam_dual"])
+def trained(request, dataset, tmp_path_factory):
+    data, policy_type = dataset, request.param
+    out = tmp_path_factory.mktemp(policy_type) / "train"
     log = run(
-        "lerobot-train", "--policy.type=patchwam", "--policy.preset=tiny", "--policy.num_single_layers=2",
+        "lerobot-train", f"--policy.type={policy_type}", "--policy.preset=tiny", "--policy.num_single_layers=2",
         "--dataset.repo_id=local/tiny", f"--dataset.root={data}", "--policy.push_to_hub=false",
         "--policy.device=cpu", "--steps=3", "--batch_size=2", "--num_workers=0", "--save_freq=3",
         "--log_freq=1", "--wandb.enable=false", f"--output_dir={out}",
     )
-    return out / "checkpoints" / "last" / "pretrained_model", log
+    return out / "checkpoints" / "last" / "pretrained_model", log, policy_type
 
 
 def test_train_writes_a_checkpoint_with_the_preset_and_the_override(trained):
-    ckpt, log = trained
+    ckpt, log, policy_type = trained
     assert "loss_x" in log and "loss_u" in log
     cfg = json.loads((ckpt / "config.json").read_text())
-    assert cfg["type"] == "patchwam" and cfg["preset"] == "tiny"
+    assert cfg["type"] == policy_type and cfg["preset"] == "tiny"
     assert cfg["backbone"] == "tiny" and cfg["num_single_layers"] == 2 and cfg["patch_size"] == 8
     for name in ("model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"):
         assert (ckpt / name).is_file()
 
 
 def test_eval_runs_an_aloha_episode(trained, tmp_path):
-    ckpt, _ = trained
+    ckpt, _, _ = trained
     run(
         "lerobot-eval", f"--policy.path={ckpt}", "--env.type=aloha", "--env.episode_length=4",
         "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu", f"--output_dir={tmp_path}",

@@ -42,7 +42,7 @@ def test_forward_returns_loss_and_float_terms_and_trains_every_parameter():
 def test_padded_action_steps_do_not_enter_the_loss():
     policy = tiny_policy()
     # A fixed velocity isolates the loss from the network: only the regression targets differ.
-    policy.model.velocity = lambda text, mask, x_ref, x, u, sigma: (torch.zeros_like(x), torch.zeros_like(u))
+    policy.model.velocity = lambda text, mask, x_ref, x, u, *sigmas: (torch.zeros_like(x), torch.zeros_like(u))
     batch = training_batch()
     batch["action_is_pad"][:, 10:] = True
     torch.manual_seed(3)
@@ -54,6 +54,15 @@ def test_padded_action_steps_do_not_enter_the_loss():
     batch["action"][:, :10] += 1.0
     torch.manual_seed(3)
     assert policy.forward(batch)[1]["loss_u"] != info["loss_u"]
+
+
+def test_learned_linear_control_trains_its_maps_from_the_codec():
+    policy = tiny_policy(interface="learned_linear")
+    codec = policy.model.codec
+    assert {id(p) for p in codec.parameters()} <= {id(p) for p in policy.get_optim_params()}
+    loss, _ = policy.forward(training_batch())
+    loss.backward()
+    assert codec.encoder.weight.grad.abs().sum() > 0 and codec.decoder.weight.grad.abs().sum() > 0
 
 
 def test_chunk_shape_and_action_queue():

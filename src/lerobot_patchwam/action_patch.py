@@ -65,3 +65,32 @@ class ActionPatchCodec(torch.nn.Module):
 
     def decode(self, tokens: Tensor) -> Tensor:
         return decode_actions(tokens, self.action_dim, self.alpha)
+
+
+class LearnedLinearCodec(torch.nn.Module):
+    """The paper's learned-linear control: trainable ``A -> D -> A`` maps, initialised to the codec.
+
+    At initialisation ``encode`` is ``E`` and ``decode`` is ``D_E`` exactly; training may move both.
+    For ``A = 14``, ``D = 128`` it adds ``2 * 14 * 128 + 128 + 14 = 3,726`` parameters.
+    """
+
+    def __init__(self, action_dim: int, token_dim: int, alpha: float = 1.0):
+        super().__init__()
+        if alpha <= 0:
+            raise ValueError(f"The codec scale alpha must be positive, got {alpha}.")
+        self.action_dim, self.token_dim, self.alpha = action_dim, token_dim, alpha
+        self.r = replication_factor(action_dim, token_dim)
+        P = patch_matrix(action_dim, token_dim)
+        self.encoder = torch.nn.Linear(action_dim, token_dim)
+        self.decoder = torch.nn.Linear(token_dim, action_dim)
+        with torch.no_grad():
+            self.encoder.weight.copy_(alpha * P)
+            self.encoder.bias.zero_()
+            self.decoder.weight.copy_(P.T / (alpha * self.r))  # (alpha P)^+ since P^T P = r I
+            self.decoder.bias.zero_()
+
+    def encode(self, actions: Tensor) -> Tensor:
+        return self.encoder(actions)
+
+    def decode(self, tokens: Tensor) -> Tensor:
+        return self.decoder(tokens)

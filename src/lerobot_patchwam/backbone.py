@@ -104,24 +104,27 @@ class PatchWAMBackbone(nn.Module):
     def text_dim(self) -> int:
         return self.transformer.config.joint_attention_dim
 
-    def forward(self, text_block: Tensor, image_stream: Tensor, sigma: Tensor, mask: Tensor) -> Tensor:
-        """Velocities of the image stream.
+    def forward(self, text_block: Tensor, image_stream: Tensor, sigma: Tensor, mask: Tensor, joint=None) -> Tensor:
+        """Outputs of the image stream.
 
         Args:
             text_block: (B, T + 1, joint_attention_dim), text features with the state token.
-            image_stream: (B, 2 h w + H, D), ``[x_ref ; x_sigma ; u_sigma]``.
+            image_stream: (B, N, D), a leading part of ``[x_ref ; x_sigma ; u_sigma]`` (PatchWAM
+                passes all of it; the dual expert passes ``[x_ref ; x_sigma]`` or ``x_ref``).
             sigma: (B,), noise levels in [0, 1] (FLUX.2 scales them by 1000 itself).
-            mask: (B, 1, S, S) bool attention mask of the whole sequence.
+            mask: (B, 1, S, S) bool attention mask over the tokens the attention sees.
+            joint: a partner for the dual expert's attention processors (see ``dual_expert``).
         Returns:
-            (B, 2 h w + H, D), one output per image-stream token (the x_ref part is unused).
+            (B, N, D), one output per image-stream token (the x_ref part is unused).
         """
         dtype = self.transformer.dtype
+        kwargs = {"attention_mask": mask} if joint is None else {"attention_mask": mask, "joint": joint}
         return self.transformer(
             hidden_states=image_stream.to(dtype),
             encoder_hidden_states=text_block.to(dtype),
             timestep=sigma.to(dtype),
-            img_ids=self.img_ids,
+            img_ids=self.img_ids[: image_stream.shape[1]],
             txt_ids=self.txt_ids,
-            joint_attention_kwargs={"attention_mask": mask},
+            joint_attention_kwargs=kwargs,
             return_dict=False,
         )[0]

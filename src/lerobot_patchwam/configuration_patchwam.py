@@ -24,6 +24,7 @@ from .layout import ATTENTION_MODES
 FLUX2_KLEIN_BASE_4B = "black-forest-labs/FLUX.2-klein-base-4B"
 
 IMAGE_CODECS = ("flux2_vae", "patch")
+ACTION_INTERFACES = ("patch", "learned_linear")
 TEXT_ENCODERS = ("qwen3", "hashed")
 RANDOM_INIT = "random"
 
@@ -109,6 +110,9 @@ class PatchWAMConfig(PreTrainedConfig):
         n_action_steps: actions executed from each predicted chunk before replanning.
         max_text_tokens: T, text slots (the state token is added after the valid ones).
         action_scale: alpha of the Action-as-Patch codec.
+        interface: ``patch`` (the fixed Action-as-Patch codec) or ``learned_linear`` (the paper's
+            control: trainable A -> D -> A maps initialised to the codec; the decoder learns from a
+            reconstruction term ``MSE(D(E(a)), a)`` weighted like the action loss).
         attention: ``joint`` (PatchWAM) or ``isolated`` (the paper's isolated-attention control).
         time_shift: s of the noise-level shift, in training and inference.
         loss_weight_future, loss_weight_action: lambda_x and lambda_u.
@@ -146,6 +150,7 @@ class PatchWAMConfig(PreTrainedConfig):
     n_action_steps: int = 16
     max_text_tokens: int | None = None
     action_scale: float = 1.0
+    interface: str = "patch"
     attention: str = "joint"
     time_shift: float = 5.0
     loss_weight_future: float = 0.5
@@ -186,6 +191,7 @@ class PatchWAMConfig(PreTrainedConfig):
             "image_codec": (self.image_codec, IMAGE_CODECS),
             "text_encoder": (self.text_encoder, TEXT_ENCODERS),
             "attention": (self.attention, ATTENTION_MODES),
+            "interface": (self.interface, ACTION_INTERFACES),
             "dtype": (self.dtype, DTYPES),
         }
         for name, (value, allowed) in choices.items():

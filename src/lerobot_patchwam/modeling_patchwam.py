@@ -19,7 +19,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
-from .action_patch import ActionPatchCodec, replication_factor
+from .action_patch import ActionPatchCodec, LearnedLinearCodec, replication_factor
 from .backbone import PatchWAMBackbone, backbone_config, load_flux2_transformer
 from .configuration_patchwam import PatchWAMConfig
 from .encoders import (
@@ -93,7 +93,11 @@ def build_transformer(config: PatchWAMConfig, token_dim: int, text_dim: int) -> 
 # The method
 # ---------------------------------------------------------------------------------------------
 class PatchWAMModel(nn.Module):
-    """Prefix, joint velocity, flow-matching loss and Euler sampling (paper Eq. 3-12)."""
+    """Prefix, joint velocity, flow-matching loss and Euler sampling (paper Eq. 3-12).
+
+    The action path (how actions become tokens, how their velocity is predicted, how noise levels
+    are drawn) is the part the dual-expert control replaces; everything else is shared.
+    """
 
     def __init__(self, config: PatchWAMConfig, transformer: Flux2Transformer2DModel, layout: SequenceLayout,
                  state_dim: int, action_dim: int):
@@ -101,10 +105,37 @@ class PatchWAMModel(nn.Module):
         self.config = config
         self.layout = layout
         self.backbone = PatchWAMBackbone(transformer, layout)
-        self.codec = ActionPatchCodec(action_dim, self.backbone.token_dim, config.action_scale)
         self.state_proj = nn.Linear(state_dim, self.backbone.text_dim)  # h_s = W_s s
         self.loss_weight = NoiseLevelWeight(config.time_shift)
+        self._build_action_path(config, action_dim)
 
+    # ---- the action path (Action-as-Patch) ---------------------------------------------------
+    def _build_action_path(self, config: PatchWAMConfig, action_dim: int) -> None:
+        codec_cls = LearnedLinearCodec if config.interface == "learned_linear" else ActionPatchCodec
+        self.codec = codec_cls(action_dim, self.backbone.token_dim, config.action_scale)
+
+    def action_noise_shape(self, batch_size: int) -> tuple[int, ...]:
+        return (batch_size, self.layout.horizon, self.backbone.token_dim)
+
+    def encode_actions(self, actions: Tensor) -> Tensor:
+        return self.codec.encode(actions)  # u0 = E(a)
+
+    def decode_actions(self, u: Tensor) -> Tensor:
+        return self.codec.decode(u)  # D_E(u)
+
+    def noise_levels(self, batch_size: int, device) -> tuple[Tensor, Tensor]:
+        """One sigma per sample, shared by the future frame and the actions (Eq. 8)."""
+        sigma = sample_sigma(batch_size, self.config.time_shift, device=device)
+        return sigma, sigma
+
+    def velocity(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, x: Tensor, u: Tensor,
+                 sigma_x: Tensor, sigma_u: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """``(v_x, v_u) = v_theta(x_sigma, u_sigma, sigma; c)`` (Eq. 3): one pass, one noise level."""
+        out = self.backbone(text_block, torch.cat([x_ref, x, u], dim=1), sigma_x, mask).float()
+        n = self.layout.num_frame_tokens
+        return out[:, n : 2 * n], out[:, 2 * n :]
+
+    # ---- shared ------------------------------------------------------------------------------
     def text_block(self, text_features: Tensor, text_lengths: Tensor, state: Tensor) -> Tensor:
         """``[h_l ; h_s]`` in T + 1 slots: the state token directly after the valid text tokens."""
         slot = self.layout.state_slot_onehot(text_lengths).to(text_features.dtype)  # (B, T + 1)
@@ -112,44 +143,45 @@ class PatchWAMModel(nn.Module):
         h_s = self.state_proj(state.to(self.state_proj.weight.dtype)).to(padded.dtype)
         return padded * (1 - slot[..., None]) + slot[..., None] * h_s[:, None, :]
 
-    def velocity(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, x: Tensor, u: Tensor,
-                 sigma: Tensor) -> tuple[Tensor, Tensor]:
-        """``(v_x, v_u) = v_theta(x_sigma, u_sigma, sigma; c)`` (Eq. 3)."""
-        out = self.backbone(text_block, torch.cat([x_ref, x, u], dim=1), sigma, mask).float()
-        n = self.layout.num_frame_tokens
-        return out[:, n : 2 * n], out[:, 2 * n :]
-
     def loss(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, x0: Tensor, actions: Tensor,
              action_is_pad: Tensor) -> tuple[Tensor, dict[str, float]]:
         """Eq. 10: ``E[w(sigma)(lambda_x MSE(v_x, eps_x - x0) + lambda_u MSE_valid(v_u, eps_u - u0))]``."""
-        u0 = self.codec.encode(actions)
-        sigma = sample_sigma(x0.shape[0], self.config.time_shift, device=x0.device)  # shared by both groups
+        u0 = self.encode_actions(actions)
+        sigma_x, sigma_u = self.noise_levels(x0.shape[0], x0.device)
         eps_x, eps_u = torch.randn_like(x0), torch.randn_like(u0)
-        v_x, v_u = self.velocity(text_block, mask, x_ref, add_noise(x0, eps_x, sigma), add_noise(u0, eps_u, sigma), sigma)
+        v_x, v_u = self.velocity(text_block, mask, x_ref, add_noise(x0, eps_x, sigma_x),
+                                 add_noise(u0, eps_u, sigma_u), sigma_x, sigma_u)
         loss_x = token_mse(v_x, eps_x - x0)
         loss_u = token_mse(v_u, eps_u - u0, valid=~action_is_pad)
-        w = self.loss_weight(sigma)
-        c = self.config
-        loss = (w * (c.loss_weight_future * loss_x + c.loss_weight_action * loss_u)).mean()
-        return loss, {"loss_x": loss_x.mean().item(), "loss_u": loss_u.mean().item()}
+        c, w = self.config, self.loss_weight
+        loss = (c.loss_weight_future * w(sigma_x) * loss_x + c.loss_weight_action * w(sigma_u) * loss_u).mean()
+        info = {"loss_x": loss_x.mean().item(), "loss_u": loss_u.mean().item()}
+        if isinstance(getattr(self, "codec", None), LearnedLinearCodec):
+            # The flow loss lives in token space and never reaches a learned decoder; the paper does
+            # not say how its decoder is trained, so it regresses D(E(a)) onto a (zero at init).
+            loss_recon = token_mse(self.codec.decode(u0), actions, valid=~action_is_pad).mean()
+            loss = loss + c.loss_weight_action * loss_recon
+            info["loss_recon"] = loss_recon.item()
+        return loss, info
+
+    def _initial_noise(self, x_ref: Tensor, noise: Tensor | None, shapes: list[tuple[int, ...]]) -> list[Tensor]:
+        total = (shapes[0][0], sum(s[1] for s in shapes), shapes[0][2])
+        if noise is None:
+            noise = torch.randn(total, device=x_ref.device)
+        elif tuple(noise.shape) != total:
+            raise ValueError(f"`noise` must have shape {total}, got {tuple(noise.shape)}.")
+        return list(noise.float().split([s[1] for s in shapes], dim=1))
 
     @torch.no_grad()
     def sample(self, text_block: Tensor, mask: Tensor, x_ref: Tensor, num_steps: int,
-               noise: Tensor | None = None) -> tuple[Tensor, Tensor]:
+               noise: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
         """Denoise ``[x_1 ; u_1] ~ N(0, I)`` jointly with K Euler steps; returns (actions, future tokens)."""
-        B, n, D = x_ref.shape
-        H = self.layout.horizon
-        if noise is None:
-            noise = torch.randn(B, n + H, D, device=x_ref.device)
-        elif noise.shape != (B, n + H, D):
-            raise ValueError(f"`noise` must have shape {(B, n + H, D)} ([x_1 ; u_1]), got {tuple(noise.shape)}.")
+        x, u = self._initial_noise(x_ref, noise, [tuple(x_ref.shape), self.action_noise_shape(x_ref.shape[0])])
         x, u = euler_solve(
-            lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma),
-            [noise[:, :n].float(), noise[:, n:].float()],
-            num_steps,
-            self.config.time_shift,
+            lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma, sigma),
+            [x, u], num_steps, self.config.time_shift,
         )
-        return self.codec.decode(u), x
+        return self.decode_actions(u), x
 
 
 # ---------------------------------------------------------------------------------------------
@@ -160,9 +192,17 @@ class PatchWAMPolicy(PreTrainedPolicy):
 
     config_class = PatchWAMConfig
     name = "patchwam"
+    model_class = PatchWAMModel
 
     def __init__(self, config: PatchWAMConfig, **kwargs):
         super().__init__(config)
+        if type(config) is not self.config_class:
+            raise TypeError(
+                f"{type(self).__name__} needs a `{self.name}` config, but this one is "
+                f"`{config.type}`: load the checkpoint with the policy of its own type "
+                f"(`--policy.type={config.type}`, or `{config.type}`'s policy class), which "
+                "`--policy.path` picks by itself."
+            )
         config.validate_features()
         image_codec, text_encoder = build_image_codec(config), build_text_encoder(config)
         layout_cams = config.resolved_camera_layout
@@ -177,11 +217,8 @@ class PatchWAMPolicy(PreTrainedPolicy):
         d = image_codec.downsample
         layout = SequenceLayout(config.max_text_tokens, (H // d, W // d), config.chunk_size, config.attention)
         transformer = build_transformer(config, image_codec.token_dim, text_encoder.width)
-        self.model = self._build_model(config, transformer, layout, config.robot_state_feature.shape[0], action_dim)
+        self.model = self.model_class(config, transformer, layout, config.robot_state_feature.shape[0], action_dim)
         self.reset()
-
-    def _build_model(self, config, transformer, layout, state_dim, action_dim) -> nn.Module:
-        return PatchWAMModel(config, transformer, layout, state_dim, action_dim)
 
     @classmethod
     def from_pretrained(cls, *args, **kwargs):
@@ -273,5 +310,8 @@ class PatchWAMPolicy(PreTrainedPolicy):
         """RGB (B, 3, H, W) in [0, 1] of predicted future-frame tokens (for previews, not control)."""
         tokens = self.last_future_tokens if tokens is None else tokens
         if tokens is None:
-            raise ValueError("No future frame has been predicted yet: call `predict_action_chunk` first.")
+            raise ValueError(
+                "No future frame to decode: call `predict_action_chunk` first (the dual-expert control "
+                "generates no future frame at inference)."
+            )
         return self.image_codec.decode(tokens, self.layout.grid)

@@ -1,0 +1,46 @@
+"""Configuration of the dual-expert control (``--policy.type=patchwam_dual``).
+
+Everything is PatchWAM's (presets, backbone, prefix, future frame, data, loss weights, solver)
+except the action path: a separate action expert of its own blocks, one per backbone block, whose
+tokens join the backbone's attention (ImageWAM-style; paper Appendix E). The noisy future frame and
+the actions do not see each other, get independently drawn noise levels in training, and at
+inference the backbone runs once on the prefix at noise level 0 while only the actions are denoised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lerobot.configs import PreTrainedConfig
+
+from .configuration_patchwam import PatchWAMConfig
+
+# The expert's width per PatchWAM preset (paper: 1024 beside the 3072-wide FLUX.2 [klein] 4B).
+EXPERT_WIDTHS = {"paper": 1024, "cpu-small": 128, "tiny": 32}
+
+
+@PreTrainedConfig.register_subclass("patchwam_dual")
+@dataclass
+class PatchWAMDualConfig(PatchWAMConfig):
+    """PatchWAM's configuration plus the action expert.
+
+    Args:
+        expert_width: hidden width of the action expert (``None``: the preset's, see
+            ``EXPERT_WIDTHS``). Its heads and head width are the backbone's, so that its queries,
+            keys and values join the backbone's attention in every block.
+    """
+
+    expert_width: int | None = None
+    attention: str = "isolated"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.expert_width is None:
+            self.expert_width = EXPERT_WIDTHS[self.preset]
+        if self.attention != "isolated":
+            raise ValueError(
+                "The dual-expert control keeps the future frame and the actions apart (ImageWAM's "
+                f"visibility); `attention` must be 'isolated', got {self.attention!r}."
+            )
+        if self.interface != "patch":
+            raise ValueError("The dual-expert control embeds actions with its own linear layer; leave `interface` unset.")

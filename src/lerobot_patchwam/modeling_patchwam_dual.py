@@ -1,0 +1,72 @@
+"""The dual-expert control as a LeRobot policy (``--policy.type=patchwam_dual``)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from .configuration_patchwam_dual import PatchWAMDualConfig
+from .dual_expert import ActionExpert, PrefixCache, expert_step, install_joint_processors
+from .flow import euler_solve, sample_sigma
+from .modeling_patchwam import PatchWAMModel, PatchWAMPolicy
+
+
+class PatchWAMDualModel(PatchWAMModel):
+    """PatchWAM's model with the action path replaced by an action expert (mixture of transformers)."""
+
+    def _build_action_path(self, config: PatchWAMDualConfig, action_dim: int) -> None:
+        t = self.backbone.transformer
+        self.expert = ActionExpert(
+            action_dim, config.expert_width, t.config.num_layers, t.config.num_single_layers,
+            t.config.num_attention_heads, t.config.attention_head_dim, t.config.mlp_ratio, t.config.eps,
+        )
+        install_joint_processors(t)
+        self.register_buffer("action_ids", self.layout.position_ids()[self.layout.u_sigma], persistent=False)
+
+    def action_noise_shape(self, batch_size: int) -> tuple[int, ...]:
+        return (batch_size, self.layout.horizon, self.expert.action_embedder.in_features)
+
+    def encode_actions(self, actions: Tensor) -> Tensor:
+        return actions  # the expert embeds normalised actions itself
+
+    def decode_actions(self, u: Tensor) -> Tensor:
+        return u
+
+    def noise_levels(self, batch_size: int, device) -> tuple[Tensor, Tensor]:
+        """Independent noise levels for the future frame and the actions (same shifted law)."""
+        s = self.config.time_shift
+        return sample_sigma(batch_size, s, device=device), sample_sigma(batch_size, s, device=device)
+
+    def _action_rotary(self) -> tuple[Tensor, Tensor]:
+        return self.backbone.transformer.pos_embed(self.action_ids)
+
+    def velocity(self, text_block, mask, x_ref, x, u, sigma_x, sigma_u=None) -> tuple[Tensor, Tensor]:
+        """One pass: the backbone (modulated by sigma_x) and the expert (by sigma_u) in lockstep."""
+        state = self.expert.start(u, sigma_x if sigma_u is None else sigma_u, self._action_rotary())
+        out = self.backbone(text_block, torch.cat([x_ref, x], dim=1), sigma_x, mask, joint=state).float()
+        return out[:, self.layout.num_frame_tokens :], self.expert.velocity(state).float()
+
+    @torch.no_grad()
+    def sample(self, text_block, mask, x_ref, num_steps, noise=None) -> tuple[Tensor, None]:
+        """The backbone once on the prefix at noise level 0, then K Euler steps of the expert alone."""
+        B = x_ref.shape[0]
+        P = self.layout.x_ref.stop
+        cache = PrefixCache()
+        self.backbone(text_block, x_ref, torch.zeros(B, device=x_ref.device), mask[:, :, :P, :P], joint=cache)
+        act = self.layout.u_sigma
+        action_mask = torch.cat([mask[:, :, act, :P], mask[:, :, act, act]], dim=-1)
+        (u,) = self._initial_noise(x_ref, noise, [self.action_noise_shape(B)])
+        rotary = self._action_rotary()
+        (u,) = euler_solve(
+            lambda z, sigma: [expert_step(self.expert, cache, z[0], sigma, rotary, action_mask).float()],
+            [u], num_steps, self.config.time_shift,
+        )
+        return u, None
+
+
+class PatchWAMDualPolicy(PatchWAMPolicy):
+    """The dual-expert control (``--policy.type=patchwam_dual``)."""
+
+    config_class = PatchWAMDualConfig
+    name = "patchwam_dual"
+    model_class = PatchWAMDualModel
