@@ -217,3 +217,28 @@ def _mismatched_text_width(tmp_path):
 def test_unknown_preset_is_refused():
     with pytest.raises(ValueError, match="Unknown preset 'huge'.*cpu-small"):
         PatchWAMConfig(preset="huge")
+
+
+def test_residual_future_target_is_the_change_from_the_current_frame():
+    policy = tiny_policy(future_residual=True)
+
+    def velocity(text, mask, x_ref, x, u, *sigmas):
+        return torch.zeros_like(x), torch.zeros_like(u)
+
+    policy.model.velocity = velocity
+    batch = training_batch()
+    batch["observation.images.top"][:, 1] = batch["observation.images.top"][:, 0]  # the future equals the present
+    torch.manual_seed(0)
+    _, info = policy.forward(batch)
+    policy_plain = tiny_policy()
+    policy_plain.model.velocity = velocity
+    torch.manual_seed(0)
+    _, info_plain = policy_plain.forward(batch)
+    # with x0 = 0 the target of v_x = 0 is pure noise: loss_x ~ 1; regressing the frame itself costs more
+    assert abs(info["loss_x"] - 1) < 0.1 and info_plain["loss_x"] > info["loss_x"] + 0.1
+    # sampling adds the current frame back: with zero velocity and zero noise the future is x_ref
+    policy.model.velocity = lambda text, mask, x_ref, x, u, *s: (torch.zeros_like(x), torch.zeros_like(u))
+    obs = observation()
+    x_ref = policy.image_codec.encode(obs["observation.images.top"])
+    policy.predict_action_chunk(obs, noise=torch.zeros(2, x_ref.shape[1] + 16, x_ref.shape[2]))
+    torch.testing.assert_close(policy.last_future_tokens, x_ref)

@@ -116,6 +116,9 @@ class PatchWAMConfig(PreTrainedConfig):
         attention: ``joint`` (PatchWAM) or ``isolated`` (the paper's isolated-attention control).
         time_shift: s of the noise-level shift, in training and inference.
         loss_weight_future, loss_weight_action: lambda_x and lambda_u.
+        future_residual: denoise the future frame as its change from the current frame
+            (``x0 = V(o+) - V(o)``, added back after sampling) instead of the frame itself. Off in
+            the paper; at laptop scale it lets a small model predict frames that beat copying.
         num_inference_steps: K Euler steps.
     """
 
@@ -155,6 +158,7 @@ class PatchWAMConfig(PreTrainedConfig):
     time_shift: float = 5.0
     loss_weight_future: float = 0.5
     loss_weight_action: float = 1.0
+    future_residual: bool = False
     num_inference_steps: int | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(

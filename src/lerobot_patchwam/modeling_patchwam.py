@@ -19,7 +19,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
-from .action_patch import ActionPatchCodec, LearnedLinearCodec, replication_factor
+from .action_patch import ActionPatchCodec, LearnedLinearCodec
 from .backbone import PatchWAMBackbone, backbone_config, load_flux2_transformer
 from .configuration_patchwam import PatchWAMConfig
 from .encoders import (
@@ -147,6 +147,8 @@ class PatchWAMModel(nn.Module):
              action_is_pad: Tensor) -> tuple[Tensor, dict[str, float]]:
         """Eq. 10: ``E[w(sigma)(lambda_x MSE(v_x, eps_x - x0) + lambda_u MSE_valid(v_u, eps_u - u0))]``."""
         u0 = self.encode_actions(actions)
+        if self.config.future_residual:
+            x0 = x0 - x_ref  # regress the change from the current frame
         sigma_x, sigma_u = self.noise_levels(x0.shape[0], x0.device)
         eps_x, eps_u = torch.randn_like(x0), torch.randn_like(u0)
         v_x, v_u = self.velocity(text_block, mask, x_ref, add_noise(x0, eps_x, sigma_x),
@@ -181,7 +183,7 @@ class PatchWAMModel(nn.Module):
             lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma, sigma),
             [x, u], num_steps, self.config.time_shift,
         )
-        return self.decode_actions(u), x
+        return self.decode_actions(u), x + x_ref if self.config.future_residual else x
 
 
 # ---------------------------------------------------------------------------------------------
@@ -205,10 +207,8 @@ class PatchWAMPolicy(PreTrainedPolicy):
             )
         config.validate_features()
         image_codec, text_encoder = build_image_codec(config), build_text_encoder(config)
-        layout_cams = config.resolved_camera_layout
-        check_camera_layout(layout_cams, config.image_size, image_codec.downsample)
+        check_camera_layout(config.resolved_camera_layout, config.image_size, image_codec.downsample)
         action_dim = config.action_feature.shape[0]
-        replication_factor(action_dim, image_codec.token_dim)
         # Frozen encoders live outside the module tree: not trained, not in model.safetensors.
         # `_apply` moves them with the policy.
         self._frozen = {"image_codec": image_codec, "text_encoder": text_encoder}

@@ -1,0 +1,214 @@
+"""Matched comparison: PatchWAM, the dual-expert control, the learned-linear and isolated-attention
+controls, trained on the same data with the same seeds, batch size, optimizer and updates.
+
+    OMP_NUM_THREADS=1 MUJOCO_GL=egl .venv/bin/python benchmarks/compare_controls.py \
+        --output outputs/compare --steps 600 --eval-every 300 --seeds 0 1 2 --eval-episodes 10
+
+For every model and seed it runs ``lerobot-train`` and evaluates the intermediate and final
+checkpoints with ``lerobot-eval``; then, in one process, it times one training step and one-chunk
+inference (K=10 and K=20) of each model. It writes ``results.json``, ``results.md`` (success with
+95% intervals over seeds, trainable parameters, times and ratios) and ``learning_curves.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+BIN = Path(sys.executable).parent
+MODELS = {
+    "PatchWAM": ["--policy.type=patchwam"],
+    "dual expert": ["--policy.type=patchwam_dual"],
+    "learned linear": ["--policy.type=patchwam", "--policy.interface=learned_linear"],
+    "isolated attention": ["--policy.type=patchwam", "--policy.attention=isolated"],
+}
+T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+
+
+def run(args: list[str], log: Path) -> None:
+    with open(log, "w") as f:
+        proc = subprocess.run(args, stdout=f, stderr=subprocess.STDOUT)
+    if proc.returncode:
+        raise RuntimeError(f"{args[0]} failed; see {log}")
+
+
+def mean_ci(values: list[float]) -> tuple[float, float]:
+    """Mean and the half-width of its 95% t-interval over seeds."""
+    m = statistics.fmean(values)
+    if len(values) < 2:
+        return m, float("nan")
+    return m, T_975.get(len(values) - 1, 1.96) * statistics.stdev(values) / math.sqrt(len(values))
+
+
+def evaluate(ckpt: Path, out: Path, args) -> float:
+    run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=patchwam_metaworld", f"--env.task={args.task}",
+         f"--env.observation_height={args.image_size}", f"--env.observation_width={args.image_size}",
+         f"--env.episode_length={args.episode_length}", f"--eval.n_episodes={args.eval_episodes}",
+         f"--eval.batch_size={min(args.eval_episodes, 10)}", "--eval.use_async_envs=false", "--seed=1000",
+         "--policy.device=cpu", f"--output_dir={out}"], out.with_suffix(".log"))
+    return json.loads((out / "eval_info.json").read_text())["overall"]["pc_success"] / 100
+
+
+@torch.no_grad()
+def time_models(checkpoints: dict[str, Path], data: Path, repeats: int = 5) -> dict:
+    """Training-step and one-chunk inference times of every model, measured in this one process."""
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+    from lerobot.configs import PreTrainedConfig
+
+    out = {}
+    for name, ckpt in checkpoints.items():
+        cfg = PreTrainedConfig.from_pretrained(ckpt)
+        policy = get_policy_class(cfg.type).from_pretrained(ckpt)
+        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
+        meta = LeRobotDatasetMetadata("local/data", root=data)
+        ds = LeRobotDataset("local/data", root=data, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+        items = [ds[i] for i in range(8)]
+        batch = pre({k: (torch.stack([it[k] for it in items]) if k != "task" else [it[k] for it in items])
+                     for k in ("observation.image", "observation.state", "action", "action_is_pad", "task")})
+        obs = pre({"observation.image": items[0]["observation.image"][:1], "observation.state": items[0]["observation.state"][:1],
+                   "task": [items[0]["task"]]})
+
+        def step():
+            with torch.enable_grad():
+                policy.train()
+                loss, _ = policy.forward(batch)
+                loss.backward()
+                policy.zero_grad()
+
+        def chunk():
+            policy.eval()
+            policy.predict_action_chunk(obs)
+
+        res = {"trainable_parameters": sum(p.numel() for p in policy.parameters() if p.requires_grad)}
+        res["train_step_s"] = _median(step, repeats)
+        for K in (10, 20):
+            policy.config.num_inference_steps = K
+            res[f"chunk_K{K}_s"] = _median(chunk, repeats)
+        out[name] = res
+    base = out["dual expert"]
+    for res in out.values():
+        for K in (10, 20):
+            res[f"chunk_K{K}_over_dual"] = res[f"chunk_K{K}_s"] / base[f"chunk_K{K}_s"]
+    return out
+
+
+def _median(fn, repeats):
+    for _ in range(2):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--output", type=Path, default=Path("outputs/compare"))
+    p.add_argument("--data", type=Path, default=None, help="an existing dataset (default: record one)")
+    p.add_argument("--task", default="drawer-open-v3")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--preset", default="cpu-small")
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--eval-every", type=int, default=300)
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--episode-length", type=int, default=200)
+    p.add_argument("--models", nargs="+", default=list(MODELS))
+    args = p.parse_args()
+    out = args.output.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    data = args.data
+    if data is None:
+        from lerobot_patchwam.sim.record import record
+
+        data = out / "data"
+        if not data.exists():
+            record(args.task, data, args.episodes, args.image_size, action_noise=0.1)
+    curves: dict[str, dict[int, list[float]]] = {m: {} for m in args.models}
+    final_ckpt = {}
+    for name in args.models:
+        for seed in args.seeds:
+            run_dir = out / "runs" / f"{name.replace(' ', '_')}_seed{seed}"
+            ckpts = run_dir / "train" / "checkpoints"
+            if not (ckpts / "last").exists():
+                run([str(BIN / "lerobot-train"), *MODELS[name], f"--policy.preset={args.preset}",
+                     "--policy.n_action_steps=8", "--policy.device=cpu", "--policy.push_to_hub=false",
+                     f"--dataset.repo_id=local/{args.task}", f"--dataset.root={data}", f"--steps={args.steps}",
+                     f"--batch_size={args.batch_size}", f"--save_freq={args.eval_every}", f"--seed={seed}",
+                     "--num_workers=1", "--log_freq=50", "--wandb.enable=false", f"--output_dir={run_dir / 'train'}"],
+                    run_dir.with_suffix(".train.log"))
+            for step in range(args.eval_every, args.steps + 1, args.eval_every):
+                ckpt = ckpts / f"{step:06d}" / "pretrained_model"
+                eval_dir = run_dir / f"eval_{step}"
+                sr = (json.loads((eval_dir / "eval_info.json").read_text())["overall"]["pc_success"] / 100
+                      if (eval_dir / "eval_info.json").exists() else evaluate(ckpt, eval_dir, args))
+                curves[name].setdefault(step, []).append(sr)
+                print(f"{name} seed {seed} step {step}: success {sr:.2f}", flush=True)
+            final_ckpt[name] = ckpts / f"{args.steps:06d}" / "pretrained_model"
+    timing = time_models(final_ckpt, data) if "dual expert" in final_ckpt else {}
+    summary = {}
+    for name in args.models:
+        final = curves[name][args.steps]
+        m, ci = mean_ci(final)
+        summary[name] = {"success_mean": m, "success_ci95": ci, "per_seed": final,
+                         "curve": {s: statistics.fmean(v) for s, v in sorted(curves[name].items())},
+                         **timing.get(name, {})}
+    (out / "results.json").write_text(json.dumps({"args": vars(args) | {"output": str(out), "data": str(data)},
+                                                  "models": summary}, indent=2, default=str))
+    write_markdown(out / "results.md", summary, args)
+    plot(out / "learning_curves.png", curves)
+    print((out / "results.md").read_text())
+
+
+def write_markdown(path: Path, summary: dict, args) -> None:
+    lines = [f"{args.task}, {args.preset}, {args.steps} updates of batch {args.batch_size}, seeds {args.seeds}, "
+             f"{args.eval_episodes} evaluation episodes per checkpoint", "",
+             "| model | success (mean ± 95% CI over seeds) | per seed | trainable params | train step (s) | chunk K=10 (s) | chunk K=20 (s) | K=20 time / dual |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, s in summary.items():
+        lines.append(
+            f"| {name} | {100 * s['success_mean']:.0f}% ± {100 * s['success_ci95']:.0f} | "
+            f"{', '.join(f'{100 * v:.0f}%' for v in s['per_seed'])} | {s.get('trainable_parameters', '')} | "
+            f"{s.get('train_step_s', float('nan')):.3f} | {s.get('chunk_K10_s', float('nan')):.3f} | "
+            f"{s.get('chunk_K20_s', float('nan')):.3f} | {s.get('chunk_K20_over_dual', float('nan')):.2f} |")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot(path: Path, curves: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for name, by_step in curves.items():
+        steps = sorted(by_step)
+        means = [statistics.fmean(by_step[s]) for s in steps]
+        cis = [mean_ci(by_step[s])[1] if len(by_step[s]) > 1 else 0 for s in steps]
+        ax.errorbar(steps, [100 * m for m in means], yerr=[100 * c for c in cis], label=name, capsize=3, marker="o")
+    ax.set_xlabel("update")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(-5, 105)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
