@@ -18,10 +18,10 @@ import math
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import torch
+from bench_core import median_time  # benchmarks/ is on the path when run as a script
 
 BIN = Path(sys.executable).parent
 MODELS = {
@@ -90,27 +90,16 @@ def time_models(checkpoints: dict[str, Path], data: Path, repeats: int = 5) -> d
             policy.predict_action_chunk(obs)
 
         res = {"trainable_parameters": sum(p.numel() for p in policy.parameters() if p.requires_grad)}
-        res["train_step_s"] = _median(step, repeats)
+        res["train_step_s"] = median_time(step, repeats)
         for K in (10, 20):
             policy.config.num_inference_steps = K
-            res[f"chunk_K{K}_s"] = _median(chunk, repeats)
+            res[f"chunk_K{K}_s"] = median_time(chunk, repeats)
         out[name] = res
     base = out["dual expert"]
     for res in out.values():
         for K in (10, 20):
             res[f"chunk_K{K}_over_dual"] = res[f"chunk_K{K}_s"] / base[f"chunk_K{K}_s"]
     return out
-
-
-def _median(fn, repeats):
-    for _ in range(2):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def main():

@@ -39,7 +39,7 @@ def test_metaworld_expert_succeeds_on_the_default_task():
     assert wins == 3
 
 
-@pytest.mark.parametrize("task", ["FetchReach", "FetchPickAndPlace"])
+@pytest.mark.parametrize("task", ["FetchReach", "FetchPush", "FetchPickAndPlace"])
 def test_fetch_experts_succeed(task):
     env, spec = make_expert_env(task, 32)
     wins = 0

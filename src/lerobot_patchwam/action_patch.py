@@ -67,7 +67,7 @@ class ActionPatchCodec(torch.nn.Module):
         return decode_actions(tokens, self.action_dim, self.alpha)
 
 
-class LearnedLinearCodec(torch.nn.Module):
+class LearnedLinearCodec(ActionPatchCodec):
     """The paper's learned-linear control: trainable ``A -> D -> A`` maps, initialised to the codec.
 
     At initialisation ``encode`` is ``E`` and ``decode`` is ``D_E`` exactly; training may move both.
@@ -75,11 +75,7 @@ class LearnedLinearCodec(torch.nn.Module):
     """
 
     def __init__(self, action_dim: int, token_dim: int, alpha: float = 1.0):
-        super().__init__()
-        if alpha <= 0:
-            raise ValueError(f"The codec scale alpha must be positive, got {alpha}.")
-        self.action_dim, self.token_dim, self.alpha = action_dim, token_dim, alpha
-        self.r = replication_factor(action_dim, token_dim)
+        super().__init__(action_dim, token_dim, alpha)
         P = patch_matrix(action_dim, token_dim)
         self.encoder = torch.nn.Linear(action_dim, token_dim)
         self.decoder = torch.nn.Linear(token_dim, action_dim)

@@ -111,7 +111,13 @@ def zero_action_success(task: str, image_size: int, episodes: int, start_seed: i
 @torch.no_grad()
 def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, seed: int = 0,
                          preview_path: Path | None = None, preview_count: int = 4) -> dict:
-    """PSNR/SSIM of the predicted frame H steps ahead vs. the real one, and of the copy baseline."""
+    """PSNR/SSIM of the predicted frame H steps ahead vs. the real one, and of the copy baseline.
+
+    Two predictions are scored: ``sampled`` starts the future frame from Gaussian noise, as the
+    policy does; ``mean_path`` starts it from zero noise (the centre of the noise distribution),
+    which follows the deterministic flow to a less noisy, more averaged frame. Actions start from
+    noise in both.
+    """
     from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
     from lerobot.policies.factory import make_pre_post_processors
@@ -120,32 +126,38 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
     from .modeling_patchwam import PatchWAMPolicy
 
     policy = PatchWAMPolicy.from_pretrained(checkpoint)
-    policy.config.device = "cpu"
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     meta = LeRobotDatasetMetadata("local/heldout", root=heldout_root)
     ds = LeRobotDataset("local/heldout", root=heldout_root, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
     H = policy.config.chunk_size
     # windows whose future frame lies inside the episode
     idx = [i for i in range(0, len(ds), stride) if not bool(ds[i][f"{IMAGE_KEY}_is_pad"][1])]
-    torch.manual_seed(seed)
-    rows, preview = {"model": ([], []), "copy": ([], [])}, []
+    g = torch.Generator().manual_seed(seed)
+    scores = {name: ([], []) for name in ("sampled", "mean_path", "copy")}
+    preview = []
     for start in range(0, len(idx), 16):
         items = [ds[i] for i in idx[start : start + 16]]
-        batch = {k: torch.stack([it[k] for it in items]) for k in ("observation.state", IMAGE_KEY)}
-        batch["task"] = [it["task"] for it in items]
-        current, future = batch[IMAGE_KEY][:, 0], batch[IMAGE_KEY][:, 1]
-        obs = pre({"observation.state": batch["observation.state"][:, 0], IMAGE_KEY: current, "task": batch["task"]})
-        policy.reset()
-        policy.predict_action_chunk(obs)
-        predicted = policy.decode_future()
-        predicted = torch.nn.functional.interpolate(predicted, size=future.shape[-2:], mode="bilinear", antialias=True)
-        for name, guess in (("model", predicted), ("copy", current)):
-            rows[name][0].append(psnr(guess, future))
-            rows[name][1].append(ssim(guess, future))
+        images = torch.stack([it[IMAGE_KEY] for it in items])
+        current, future = images[:, 0], images[:, 1]
+        obs = pre({"observation.state": torch.stack([it["observation.state"][0] for it in items]),
+                   IMAGE_KEY: current, "task": [it["task"] for it in items]})
+        x_ref = policy.image_codec.encode(current)
+        B, n, D = x_ref.shape
+        noise = torch.randn(B, n + H, D, generator=g)
+        guesses = {"copy": current}
+        for name, scale in (("sampled", 1.0), ("mean_path", 0.0)):
+            policy.reset()
+            policy.predict_action_chunk(obs, noise=torch.cat([scale * noise[:, :n], noise[:, n:]], dim=1))
+            guesses[name] = torch.nn.functional.interpolate(
+                policy.decode_future(), size=future.shape[-2:], mode="bilinear", antialias=True
+            )
+        for name, guess in guesses.items():
+            scores[name][0].append(psnr(guess, future))
+            scores[name][1].append(ssim(guess, future))
         if len(preview) < preview_count:
-            preview.extend(zip(current, predicted, future, strict=True))
+            preview.extend(zip(current, guesses["sampled"], guesses["mean_path"], future, strict=True))
     result = {"windows": len(idx), "horizon": H}
-    for name, (p, s) in rows.items():
+    for name, (p, s) in scores.items():
         result[f"{name}_psnr"] = torch.cat(p).mean().item()
         result[f"{name}_ssim"] = torch.cat(s).mean().item()
     if preview_path is not None:
@@ -159,8 +171,8 @@ def save_preview(triples, path: Path, H: int) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(triples), 3, figsize=(6.6, 2.2 * len(triples)), squeeze=False)
-    titles = ("current frame", f"predicted, {H} steps ahead", f"real, {H} steps ahead")
+    fig, axes = plt.subplots(len(triples), 4, figsize=(8.8, 2.2 * len(triples)), squeeze=False)
+    titles = ("current frame", f"predicted +{H} (sampled)", f"predicted +{H} (mean path)", f"real +{H}")
     for r, images in enumerate(triples):
         for c, img in enumerate(images):
             ax = axes[r][c]
@@ -199,7 +211,8 @@ def write_report(report: Path, results: dict) -> None:
         "",
         "| prediction | PSNR (dB) | SSIM |",
         "|---|---|---|",
-        f"| PatchWAM's predicted future frame | {wm['model_psnr']:.2f} | {wm['model_ssim']:.3f} |",
+        f"| PatchWAM, sampled from noise (as the policy runs) | {wm['sampled_psnr']:.2f} | {wm['sampled_ssim']:.3f} |",
+        f"| PatchWAM, mean path (zero initial noise) | {wm['mean_path_psnr']:.2f} | {wm['mean_path_ssim']:.3f} |",
         f"| copy of the current frame | {wm['copy_psnr']:.2f} | {wm['copy_ssim']:.3f} |",
         "",
         "![future frames](future_frames.png)",
@@ -298,8 +311,9 @@ def main(argv: list[str] | None = None) -> None:
     }
     (report / "results.json").write_text(json.dumps(results, indent=2))
     write_report(report, results)
-    print(f"PatchWAM success {100 * results['success_rate']:.0f}% vs zero action {100 * zero:.0f}%; "
-          f"future frame PSNR {wm['model_psnr']:.2f} dB vs copy {wm['copy_psnr']:.2f} dB. Report: {report}")
+    print(f"PatchWAM success {100 * results['success_rate']:.0f}% vs zero action {100 * zero:.0f}%; future frame "
+          f"PSNR {wm['sampled_psnr']:.2f} dB (mean path {wm['mean_path_psnr']:.2f}) vs copy {wm['copy_psnr']:.2f} dB. "
+          f"Report: {report}")
 
 
 if __name__ == "__main__":

@@ -99,20 +99,19 @@ class FetchEnv(gym.Env):
     def _push(self, grip, obj, goal):
         direction = goal[:2] - obj[:2]
         direction = direction / (np.linalg.norm(direction) + 1e-8)
-        behind = np.array([*(obj[:2] - 0.06 * direction), obj[2]])
-        if self._phase == 0:  # above the spot behind the block
-            target = behind + [0, 0, 0.05]
-            if np.linalg.norm(grip[:2] - target[:2]) < 0.01:
+        behind = np.array([*(obj[:2] - 0.07 * direction), obj[2]])
+        if self._phase == 0:  # well above the spot behind the block (lower, it would be knocked off)
+            if np.linalg.norm(grip[:2] - behind[:2]) < 0.01:
                 self._phase = 1
-            return _toward(grip, target, -1.0)
-        if self._phase == 1:  # down beside the table surface
+            return _toward(grip, behind + [0, 0, 0.1], -1.0)
+        if self._phase == 1:  # down to the block's height
             if abs(grip[2] - behind[2]) < 0.01:
                 self._phase = 2
-            return _toward(grip, np.array([*behind[:2], behind[2]]), -1.0)
+            return _toward(grip, behind, -1.0)
         # push through the block toward the goal, re-aligning if the block slid sideways
-        if np.linalg.norm(grip[:2] - (obj[:2] - 0.05 * direction)) > 0.04:
+        if np.linalg.norm(grip[:2] - (obj[:2] - 0.05 * direction)) > 0.05:
             self._phase = 0
-        return _toward(grip, np.array([*(goal[:2] - 0.03 * direction), behind[2]]), -1.0, gain=6.0)
+        return _toward(grip, np.array([*(goal[:2] - 0.04 * direction), behind[2]]), -1.0, gain=6.0)
 
     def _pick_and_place(self, grip, obj, goal, fingers):
         above = obj + [0, 0, 0.05]
