@@ -4,9 +4,10 @@ controls, trained on the same data with the same seeds, batch size, optimizer an
     OMP_NUM_THREADS=1 MUJOCO_GL=egl .venv/bin/python benchmarks/compare_controls.py \
         --output outputs/compare --steps 600 --eval-every 300 --seeds 0 1 2 --eval-episodes 10
 
-For every model and seed it runs ``lerobot-train`` and evaluates the intermediate and final
-checkpoints with ``lerobot-eval``; then, in one process, it times one training step and one-chunk
-inference (K=10 and K=20) of each model. It writes ``results.json``, ``results.md`` (success with
+First, in one process, it counts trainable parameters and times one training step (batch 8) and
+one-chunk inference (K=10 and K=20) of each model (``--timing-only`` stops there). Then, for every
+model and seed, it runs ``lerobot-train`` and evaluates the intermediate and final checkpoints
+with ``lerobot-eval``. It writes ``results.json``, ``results.md`` (success with
 95% intervals over seeds, trainable parameters, times and ratios) and ``learning_curves.png``.
 """
 
@@ -24,12 +25,6 @@ import torch
 from bench_core import median_time  # benchmarks/ is on the path when run as a script
 
 BIN = Path(sys.executable).parent
-MODELS = {
-    "PatchWAM": ["--policy.type=patchwam"],
-    "dual expert": ["--policy.type=patchwam_dual"],
-    "learned linear": ["--policy.type=patchwam", "--policy.interface=learned_linear"],
-    "isolated attention": ["--policy.type=patchwam", "--policy.attention=isolated"],
-}
 T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 
 
@@ -57,48 +52,59 @@ def evaluate(ckpt: Path, out: Path, args) -> float:
     return json.loads((out / "eval_info.json").read_text())["overall"]["pc_success"] / 100
 
 
-@torch.no_grad()
-def time_models(checkpoints: dict[str, Path], data: Path, repeats: int = 5) -> dict:
-    """Training-step and one-chunk inference times of every model, measured in this one process."""
+MODEL_FIELDS = {
+    "PatchWAM": ("patchwam", {}),
+    "dual expert": ("patchwam_dual", {}),
+    "learned linear": ("patchwam", {"interface": "learned_linear"}),
+    "isolated attention": ("patchwam", {"attention": "isolated"}),
+}
+
+
+def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> dict:
+    """Trainable parameters, training-step and one-chunk inference time of every model, built
+    fresh for the dataset's features and measured in this one process (weights do not change
+    the cost)."""
+    from lerobot.configs import PreTrainedConfig
     from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
-    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
-    from lerobot.configs import PreTrainedConfig
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
 
+    meta = LeRobotDatasetMetadata("local/data", root=data)
     out = {}
-    for name, ckpt in checkpoints.items():
-        cfg = PreTrainedConfig.from_pretrained(ckpt)
-        policy = get_policy_class(cfg.type).from_pretrained(ckpt)
-        pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(ckpt))
-        meta = LeRobotDatasetMetadata("local/data", root=data)
-        ds = LeRobotDataset("local/data", root=data, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+    for name in names:
+        policy_type, fields = MODEL_FIELDS[name]
+        cfg = PreTrainedConfig.get_choice_class(policy_type)(preset=preset, device="cpu", n_action_steps=8, **fields)
+        torch.manual_seed(0)
+        policy = make_policy(cfg, ds_meta=meta)
+        pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+        ds = LeRobotDataset("local/data", root=data, delta_timestamps=resolve_delta_timestamps(cfg, meta))
         items = [ds[i] for i in range(8)]
-        batch = pre({k: (torch.stack([it[k] for it in items]) if k != "task" else [it[k] for it in items])
-                     for k in ("observation.image", "observation.state", "action", "action_is_pad", "task")})
+        keys = ("observation.image", "observation.state", "action", "action_is_pad")
+        batch = pre({**{k: torch.stack([it[k] for it in items]) for k in keys}, "task": [it["task"] for it in items]})
         obs = pre({"observation.image": items[0]["observation.image"][:1], "observation.state": items[0]["observation.state"][:1],
                    "task": [items[0]["task"]]})
 
         def step():
-            with torch.enable_grad():
-                policy.train()
-                loss, _ = policy.forward(batch)
-                loss.backward()
-                policy.zero_grad()
+            policy.train()
+            loss, _ = policy.forward(batch)
+            loss.backward()
+            policy.zero_grad()
 
+        @torch.no_grad()
         def chunk():
             policy.eval()
             policy.predict_action_chunk(obs)
 
-        res = {"trainable_parameters": sum(p.numel() for p in policy.parameters() if p.requires_grad)}
-        res["train_step_s"] = median_time(step, repeats)
+        res = {"trainable_parameters": sum(p.numel() for p in policy.parameters() if p.requires_grad),
+               "train_step_s": median_time(step, repeats)}
         for K in (10, 20):
             policy.config.num_inference_steps = K
             res[f"chunk_K{K}_s"] = median_time(chunk, repeats)
         out[name] = res
-    base = out["dual expert"]
-    for res in out.values():
-        for K in (10, 20):
-            res[f"chunk_K{K}_over_dual"] = res[f"chunk_K{K}_s"] / base[f"chunk_K{K}_s"]
+    if "dual expert" in out:
+        for res in out.values():
+            for K in (10, 20):
+                res[f"chunk_K{K}_over_dual"] = res[f"chunk_K{K}_s"] / out["dual expert"][f"chunk_K{K}_s"]
     return out
 
 
@@ -116,7 +122,8 @@ def main():
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--episode-length", type=int, default=200)
-    p.add_argument("--models", nargs="+", default=list(MODELS))
+    p.add_argument("--models", nargs="+", default=list(MODEL_FIELDS))
+    p.add_argument("--timing-only", action="store_true", help="only measure parameters and times")
     args = p.parse_args()
     out = args.output.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -127,14 +134,20 @@ def main():
         data = out / "data"
         if not data.exists():
             record(args.task, data, args.episodes, args.image_size, action_noise=0.1)
+    timing = time_models(args.models, data, args.preset)
+    if args.timing_only:
+        print(json.dumps(timing, indent=2))
+        (out / "timing.json").write_text(json.dumps(timing, indent=2))
+        return
     curves: dict[str, dict[int, list[float]]] = {m: {} for m in args.models}
-    final_ckpt = {}
     for name in args.models:
         for seed in args.seeds:
             run_dir = out / "runs" / f"{name.replace(' ', '_')}_seed{seed}"
             ckpts = run_dir / "train" / "checkpoints"
             if not (ckpts / "last").exists():
-                run([str(BIN / "lerobot-train"), *MODELS[name], f"--policy.preset={args.preset}",
+                policy_type, fields = MODEL_FIELDS[name]
+                run([str(BIN / "lerobot-train"), f"--policy.type={policy_type}",
+                     *(f"--policy.{k}={v}" for k, v in fields.items()), f"--policy.preset={args.preset}",
                      "--policy.n_action_steps=8", "--policy.device=cpu", "--policy.push_to_hub=false",
                      f"--dataset.repo_id=local/{args.task}", f"--dataset.root={data}", f"--steps={args.steps}",
                      f"--batch_size={args.batch_size}", f"--save_freq={args.eval_every}", f"--seed={seed}",
@@ -147,8 +160,6 @@ def main():
                       if (eval_dir / "eval_info.json").exists() else evaluate(ckpt, eval_dir, args))
                 curves[name].setdefault(step, []).append(sr)
                 print(f"{name} seed {seed} step {step}: success {sr:.2f}", flush=True)
-            final_ckpt[name] = ckpts / f"{args.steps:06d}" / "pretrained_model"
-    timing = time_models(final_ckpt, data) if "dual expert" in final_ckpt else {}
     summary = {}
     for name in args.models:
         final = curves[name][args.steps]

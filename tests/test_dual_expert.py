@@ -84,9 +84,8 @@ def test_training_draws_independent_noise_levels_and_trains_the_expert():
 
 def test_paper_size_expert_parameter_count():
     with torch.device("meta"):
-        expert = ActionExpert(14, 1024, 5, 20, 24, 128)
-    n = sum(p.numel() for p in expert.parameters())
-    assert 0.55e9 < n < 0.65e9  # reported in benchmarks/RESULTS.md; the paper counts 0.64B
+        expert = ActionExpert(14, 1024, 5, 20, 24, 128, mlp_ratio=PatchWAMDualConfig.expert_mlp_ratio)
+    assert sum(p.numel() for p in expert.parameters()) == 642_026_766  # the paper counts 0.64 B
 
 
 def test_a_checkpoint_of_one_type_given_to_the_other_is_refused(tmp_path):

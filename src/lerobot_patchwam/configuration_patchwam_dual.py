@@ -28,9 +28,12 @@ class PatchWAMDualConfig(PatchWAMConfig):
         expert_width: hidden width of the action expert (``None``: the preset's, see
             ``EXPERT_WIDTHS``). Its heads and head width are the backbone's, so that its queries,
             keys and values join the backbone's attention in every block.
+        expert_mlp_ratio: MLP width of the expert's blocks over its width. 4 gives the paper's
+            0.64 B added parameters at width 1024 (FLUX.2's own ratio, 3, would give 0.56 B).
     """
 
     expert_width: int | None = None
+    expert_mlp_ratio: float = 4.0
     attention: str = "isolated"
 
     def __post_init__(self):

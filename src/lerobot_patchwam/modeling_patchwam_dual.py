@@ -18,7 +18,7 @@ class PatchWAMDualModel(PatchWAMModel):
         t = self.backbone.transformer
         self.expert = ActionExpert(
             action_dim, config.expert_width, t.config.num_layers, t.config.num_single_layers,
-            t.config.num_attention_heads, t.config.attention_head_dim, t.config.mlp_ratio, t.config.eps,
+            t.config.num_attention_heads, t.config.attention_head_dim, config.expert_mlp_ratio, t.config.eps,
         )
         install_joint_processors(t)
         self.register_buffer("action_ids", self.layout.position_ids()[self.layout.u_sigma], persistent=False)

@@ -1,0 +1,65 @@
+"""The main job end to end at toy size: record, train, evaluate, baseline, world-model metrics, report."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lerobot_patchwam.demo import parse_training_log
+from lerobot_patchwam.metrics import psnr, ssim
+
+BIN = Path(sys.executable).parent
+
+
+def test_training_log_parsing():
+    log = (
+        "INFO ot_train.py:641 step:25 smpl:200 ep:2 epch:0.04 loss:2.664 grdn:0.928 lr:1.1e-04 updt_s:0.834 "
+        "data_s:0.332 smp/s:7 loss_x:1.444 loss_u:2.028\nnoise\n"
+        "INFO ot_train.py:641 step:50 smpl:400 ep:4 epch:0.09 loss:2.201 grdn:0.519 lr:3.0e-04 updt_s:0.824 "
+        "data_s:0.006 smp/s:10 loss_x:1.150 loss_u:1.550\n"
+    )
+    rows = parse_training_log(log, log_freq=25)
+    assert [r["step"] for r in rows] == [25, 50]
+    assert rows[1] == {"step": 50, "loss": 2.201, "loss_x": 1.15, "loss_u": 1.55}
+
+
+def test_metrics_rank_predictions():
+    import torch
+
+    target = torch.rand(2, 3, 32, 32)
+    close, far = (target + 0.01 * torch.randn_like(target)).clamp(0, 1), torch.rand(2, 3, 32, 32)
+    assert (psnr(close, target) > psnr(far, target) + 10).all()
+    assert (ssim(close, target) > 0.9).all() and (ssim(far, target) < 0.2).all()
+    torch.testing.assert_close(ssim(target, target), torch.ones(2))
+
+
+@pytest.mark.slow
+def test_demo_writes_the_report(tmp_path):
+    cfg = json.loads((Path(__file__).parents[1] / "configs" / "demo_drawer_open.json").read_text())
+    cfg["policy"]["preset"] = "tiny"
+    cfg["policy"]["image_size"] = [32, 32]
+    cfg["log_freq"] = 1
+    config = tmp_path / "tiny.json"
+    config.write_text(json.dumps(cfg))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(
+        [str(BIN / "patchwam-demo"), "--output", str(tmp_path / "demo"), "--config", str(config), "--episodes", "2",
+         "--heldout-episodes", "1", "--image-size", "32", "--steps", "2", "--eval-episodes", "1",
+         "--eval-batch-size", "1", "--episode-length", "5"],
+        env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    report = tmp_path / "demo" / "report"
+    results = json.loads((report / "results.json").read_text())
+    assert 0 <= results["success_rate"] <= 1 and results["zero_action_success_rate"] == 0
+    assert {"sampled_psnr", "mean_path_psnr", "copy_psnr", "copy_ssim"} <= set(results["world_model"])
+    for name in ("report.md", "learning_curve.png", "future_frames.png", "commands.sh", "train.log", "eval.log"):
+        assert (report / name).is_file(), name
+    commands = (report / "commands.sh").read_text()
+    assert "lerobot-train" in commands and "lerobot-eval" in commands and "patchwam-record" in commands
+    text = (report / "report.md").read_text()
+    assert "zero action" in text and "copy of the current frame" in text
+    assert list((tmp_path / "demo" / "eval" / "videos").rglob("*.mp4"))
