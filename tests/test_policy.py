@@ -242,3 +242,23 @@ def test_residual_future_target_is_the_change_from_the_current_frame():
     x_ref = policy.image_codec.encode(obs["observation.images.top"])
     policy.predict_action_chunk(obs, noise=torch.zeros(2, x_ref.shape[1] + 16, x_ref.shape[2]))
     torch.testing.assert_close(policy.last_future_tokens, x_ref)
+
+
+def test_state_and_action_are_mean_std_by_default_and_min_max_selectable():
+    from lerobot.configs import NormalizationMode
+
+    stats = {"observation.state": {"mean": torch.zeros(14), "std": 2 * torch.ones(14),
+                                   "min": -4 * torch.ones(14), "max": 4 * torch.ones(14)},
+             "action": {"mean": torch.zeros(14), "std": 2 * torch.ones(14),
+                        "min": -4 * torch.ones(14), "max": 4 * torch.ones(14)}}
+    obs = observation()
+    obs["observation.state"] = torch.full((2, 14), 2.0)
+    default = tiny_policy().config
+    assert default.normalization_mapping["ACTION"] is NormalizationMode.MEAN_STD
+    pre, _ = make_pre_post_processors(default, dataset_stats=stats)
+    torch.testing.assert_close(pre(dict(obs))["observation.state"], torch.ones(2, 14))  # (2 - 0) / 2
+    minmax = tiny_policy(normalization_mapping={"VISUAL": NormalizationMode.IDENTITY, "STATE": NormalizationMode.MIN_MAX,
+                                                "ACTION": NormalizationMode.MIN_MAX}).config
+    pre, post = make_pre_post_processors(minmax, dataset_stats=stats)
+    torch.testing.assert_close(pre(dict(obs))["observation.state"], torch.full((2, 14), 0.5))  # 2 in [-4, 4]
+    torch.testing.assert_close(post(torch.ones(2, 14)), torch.full((2, 14), 4.0))
