@@ -141,8 +141,7 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
         current, future = images[:, 0], images[:, 1]
         obs = pre({"observation.state": torch.stack([it["observation.state"][0] for it in items]),
                    IMAGE_KEY: current, "task": [it["task"] for it in items]})
-        x_ref = policy.image_codec.encode(current)
-        B, n, D = x_ref.shape
+        B, n, D = len(items), policy.layout.num_frame_tokens, policy.image_codec.token_dim
         noise = torch.randn(B, n + H, D, generator=g)
         guesses = {"copy": current}
         for name, scale in (("sampled", 1.0), ("mean_path", 0.0)):
