@@ -227,15 +227,6 @@ class PatchWAMConfig(PreTrainedConfig):
         }
 
     @property
-    def image_downsample(self) -> int:
-        """Pixels per token side of the image codec (the FLUX.2 autoencoder: 8 x 2x2 patchify)."""
-        return self.patch_size if self.image_codec == "patch" else 16
-
-    @property
-    def token_grid(self) -> tuple[int, int]:
-        return (self.image_size[0] // self.image_downsample, self.image_size[1] // self.image_downsample)
-
-    @property
     def camera_keys(self) -> list[str]:
         return list(self.image_features)
 
@@ -247,8 +238,7 @@ class PatchWAMConfig(PreTrainedConfig):
 
     # ---- LeRobot interface -------------------------------------------------------------------
     def validate_features(self) -> None:
-        from .encoders import check_camera_layout
-
+        """Checks that need only the config; the policy checks the image size against its codec."""
         if not self.image_features:
             raise ValueError(
                 "PatchWAM needs at least one camera (a VISUAL feature such as `observation.images.top`) "
@@ -266,7 +256,6 @@ class PatchWAMConfig(PreTrainedConfig):
         unknown = sorted({k for row in layout for k in row} - set(self.camera_keys))
         if unknown:
             raise ValueError(f"`camera_layout` names cameras {unknown} that are not among {self.camera_keys}.")
-        check_camera_layout(layout, self.image_size, self.image_downsample)
         if self.image_codec == "patch":
             replication_factor(self.action_feature.shape[0], 3 * self.patch_size**2)
 
