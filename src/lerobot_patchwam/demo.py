@@ -17,6 +17,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -270,8 +271,6 @@ def main(argv: list[str] | None = None) -> None:
 
     train_dir = out / "train"
     if train_dir.exists():
-        import shutil
-
         shutil.rmtree(train_dir)
     train_log = log.run([
         _bin("lerobot-train"), f"--config_path={args.config.resolve()}", f"--dataset.root={out / 'data'}",

@@ -7,3 +7,11 @@ unless ``MUJOCO_GL`` is already set.
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def make_cheap(model) -> None:
+    """Turn off what makes MuJoCo's software rendering slow (shadows, multisampling, reflections);
+    the scene's geometry is unchanged."""
+    model.light_castshadow[:] = 0
+    model.vis.quality.offsamples = 0
+    model.mat_reflectance[:] = 0

@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .metaworld import make_cheap
+from . import make_cheap
 
 FETCH_IDS = {"FetchReach": "FetchReach-v4", "FetchPush": "FetchPush-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4"}
 DESCRIPTIONS = {
@@ -61,7 +61,8 @@ class FetchEnv(gym.Env):
     def _format(self, raw: dict) -> dict:
         self._raw = raw
         o = raw["observation"]
-        return {"pixels": self._env.render().copy(), "agent_pos": np.concatenate([o[:3], [o[9] + o[10] if len(o) > 10 else o[3] + o[4]]])}
+        fingers = o[3:5] if self.task == "FetchReach" else o[9:11]  # Reach has no object entries
+        return {"pixels": self._env.render().copy(), "agent_pos": np.concatenate([o[:3], [fingers.sum()]])}
 
     def reset(self, seed: int | None = None, **kwargs):
         super().reset(seed=seed)

@@ -15,12 +15,7 @@ import metaworld
 import numpy as np
 from lerobot.envs.metaworld import TASK_POLICY_MAPPING, MetaworldEnv
 
-
-def make_cheap(model) -> None:
-    """Turn off what makes MuJoCo's software rendering slow; the scene's geometry is unchanged."""
-    model.light_castshadow[:] = 0
-    model.vis.quality.offsamples = 0
-    model.mat_reflectance[:] = 0
+from . import make_cheap
 
 
 def metaworld_tasks() -> list[str]:
