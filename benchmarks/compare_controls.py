@@ -141,8 +141,8 @@ def main():
         (out / "timing.json").write_text(json.dumps(timing, indent=2))
         return
     curves: dict[str, dict[int, list[float]]] = {m: {} for m in args.models}
-    for name in args.models:
-        for seed in args.seeds:
+    for seed in args.seeds:  # seed-major: an interrupted comparison still covers every model
+        for name in args.models:
             run_dir = out / "runs" / f"{name.replace(' ', '_')}_seed{seed}"
             ckpts = run_dir / "train" / "checkpoints"
             if not (ckpts / "last").exists():

@@ -244,6 +244,20 @@ def test_residual_future_target_is_the_change_from_the_current_frame():
     torch.testing.assert_close(policy.last_future_tokens, x_ref)
 
 
+@pytest.mark.parametrize("residual", [False, True])
+def test_future_scale_scales_the_denoised_target_and_sampling_undoes_it(residual):
+    policy = tiny_policy(future_residual=residual, future_scale=4.0)
+    x0, x_ref = torch.randn(2, 16, 192), torch.randn(2, 16, 192)
+    target = policy.model.future_target(x0, x_ref)
+    torch.testing.assert_close(target, 4.0 * (x0 - x_ref if residual else x0))
+    torch.testing.assert_close(policy.model.future_tokens(target, x_ref), x0)
+
+
+def test_future_scale_must_be_positive():
+    with pytest.raises(ValueError, match="future_scale"):
+        PatchWAMConfig(preset="tiny", future_scale=0)
+
+
 def test_state_and_action_are_mean_std_by_default_and_min_max_selectable():
     from lerobot.configs import NormalizationMode
 

@@ -119,6 +119,10 @@ class PatchWAMConfig(PreTrainedConfig):
         future_residual: denoise the future frame as its change from the current frame
             (``x0 = V(o+) - V(o)``, added back after sampling) instead of the frame itself. Off in
             the paper; at laptop scale it lets a small model predict frames that beat copying.
+        future_scale: multiplies the future-frame target (the frame, or its change) before noise is
+            added and divides the sample after, as diffusers' autoencoders' ``scaling_factor`` does:
+            it brings a small-variance target (a frame's change has a standard deviation of about
+            0.2 in [-1, 1] pixel units) to unit variance, the scale the noise schedule assumes.
         num_inference_steps: K Euler steps.
     """
 
@@ -159,6 +163,7 @@ class PatchWAMConfig(PreTrainedConfig):
     loss_weight_future: float = 0.5
     loss_weight_action: float = 1.0
     future_residual: bool = False
+    future_scale: float = 1.0
     num_inference_steps: int | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
@@ -211,6 +216,8 @@ class PatchWAMConfig(PreTrainedConfig):
             )
         if self.num_inference_steps < 1:
             raise ValueError(f"`num_inference_steps` must be at least 1, got {self.num_inference_steps}.")
+        if not self.future_scale > 0:
+            raise ValueError(f"`future_scale` must be positive, got {self.future_scale}.")
 
     # ---- derived quantities ------------------------------------------------------------------
     @property

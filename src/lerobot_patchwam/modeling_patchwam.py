@@ -147,8 +147,7 @@ class PatchWAMModel(nn.Module):
              action_is_pad: Tensor) -> tuple[Tensor, dict[str, float]]:
         """Eq. 10: ``E[w(sigma)(lambda_x MSE(v_x, eps_x - x0) + lambda_u MSE_valid(v_u, eps_u - u0))]``."""
         u0 = self.encode_actions(actions)
-        if self.config.future_residual:
-            x0 = x0 - x_ref  # regress the change from the current frame
+        x0 = self.future_target(x0, x_ref)
         sigma_x, sigma_u = self.noise_levels(x0.shape[0], x0.device)
         eps_x, eps_u = torch.randn_like(x0), torch.randn_like(u0)
         v_x, v_u = self.velocity(text_block, mask, x_ref, add_noise(x0, eps_x, sigma_x),
@@ -183,7 +182,16 @@ class PatchWAMModel(nn.Module):
             lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma, sigma),
             [x, u], num_steps, self.config.time_shift,
         )
-        return self.decode_actions(u), x + x_ref if self.config.future_residual else x
+        return self.decode_actions(u), self.future_tokens(x, x_ref)
+
+    def future_target(self, x0: Tensor, x_ref: Tensor) -> Tensor:
+        """What is denoised for the future frame: its tokens, or their change (``future_residual``), scaled."""
+        return (x0 - x_ref if self.config.future_residual else x0) * self.config.future_scale
+
+    def future_tokens(self, x: Tensor, x_ref: Tensor) -> Tensor:
+        """The inverse of :meth:`future_target`: future-frame tokens from a denoised sample."""
+        x = x / self.config.future_scale
+        return x + x_ref if self.config.future_residual else x
 
 
 # ---------------------------------------------------------------------------------------------
