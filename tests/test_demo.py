@@ -58,6 +58,9 @@ def test_demo_writes_the_report(tmp_path):
     assert {"sampled_psnr", "mean_path_psnr", "copy_psnr", "copy_ssim"} <= set(results["world_model"])
     for name in ("report.md", "learning_curve.png", "future_frames.png", "commands.sh", "train.log", "eval.log"):
         assert (report / name).is_file(), name
+    # the config's PCA frame codec was fitted to the recorded frames before training and used by it
+    assert "patchwam-fit-codec" in (report / "commands.sh").read_text()
+    assert (tmp_path / "demo" / "codec" / "config.json").is_file()
     commands = (report / "commands.sh").read_text()
     assert "lerobot-train" in commands and "lerobot-eval" in commands and "patchwam-record" in commands
     text = (report / "report.md").read_text()

@@ -4,7 +4,7 @@ import pytest
 import torch
 from helpers import observation, policy_features, training_batch
 
-from lerobot_patchwam.configuration_patchwam import PatchWAMConfig
+from lerobot_patchwam.configuration_patchwam import ConfigError, PatchWAMConfig
 from lerobot_patchwam.configuration_patchwam_dual import PatchWAMDualConfig
 from lerobot_patchwam.dual_expert import ActionExpert, PrefixCache, expert_step
 from lerobot_patchwam.modeling_patchwam import PatchWAMModel, PatchWAMPolicy
@@ -104,5 +104,5 @@ def test_a_checkpoint_of_one_type_given_to_the_other_is_refused(tmp_path):
 
 
 def test_dual_rejects_joint_attention():
-    with pytest.raises(ValueError, match="isolated"):
+    with pytest.raises(ConfigError, match="isolated"):
         PatchWAMDualConfig(preset="tiny", attention="joint")

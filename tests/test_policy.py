@@ -12,7 +12,7 @@ from lerobot.processor.converters import (
     transition_to_policy_action,
 )
 
-from lerobot_patchwam.configuration_patchwam import PatchWAMConfig
+from lerobot_patchwam.configuration_patchwam import ConfigError, PatchWAMConfig
 from lerobot_patchwam.modeling_patchwam import PatchWAMPolicy
 
 
@@ -215,7 +215,7 @@ def _mismatched_text_width(tmp_path):
 
 
 def test_unknown_preset_is_refused():
-    with pytest.raises(ValueError, match="Unknown preset 'huge'.*cpu-small"):
+    with pytest.raises(ConfigError, match="Unknown preset 'huge'.*cpu-small"):
         PatchWAMConfig(preset="huge")
 
 
@@ -254,7 +254,7 @@ def test_future_scale_scales_the_denoised_target_and_sampling_undoes_it(residual
 
 
 def test_future_scale_must_be_positive():
-    with pytest.raises(ValueError, match="future_scale"):
+    with pytest.raises(ConfigError, match="future_scale"):
         PatchWAMConfig(preset="tiny", future_scale=0)
 
 

@@ -23,10 +23,19 @@ from .layout import ATTENTION_MODES
 
 FLUX2_KLEIN_BASE_4B = "black-forest-labs/FLUX.2-klein-base-4B"
 
-IMAGE_CODECS = ("flux2_vae", "patch")
+IMAGE_CODECS = ("flux2_vae", "patch", "pca")
 ACTION_INTERFACES = ("patch", "learned_linear")
 TEXT_ENCODERS = ("qwen3", "hashed")
 RANDOM_INIT = "random"
+
+
+class ConfigError(Exception):
+    """An invalid combination of ``--policy.*`` fields.
+
+    Not a ``ValueError`` on purpose: draccus (LeRobot's command-line parser) replaces a
+    ``ValueError`` raised while a config is built by "Couldn't instantiate class ...", hiding which
+    field is wrong; other exceptions reach the user with their message.
+    """
 
 # What each preset sets. Fields left ``None`` on the command line take these values.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -93,8 +102,11 @@ class PatchWAMConfig(PreTrainedConfig):
             dimension of the backbone preset (random initialisation only).
         pretrained_backbone: a Hub id or local folder of FLUX.2 transformer weights, or ``random``.
         pretrained_backbone_subfolder: subfolder of ``pretrained_backbone`` with the transformer.
-        image_codec: ``flux2_vae`` (frozen FLUX.2 autoencoder) or ``patch`` (parameter-free).
-        vae_path, vae_subfolder: where the FLUX.2 autoencoder is loaded from.
+        image_codec: ``flux2_vae`` (frozen FLUX.2 autoencoder), ``patch`` (parameter-free) or
+            ``pca`` (a PCA patch codec fitted to recorded frames by ``patchwam-fit-codec``).
+        vae_path, vae_subfolder: where the frozen image codec is loaded from: the FLUX.2
+            autoencoder (Hub id or folder, and its subfolder), or the folder / Hub id of a ``pca``
+            codec (no subfolder).
         patch_size: pixel patch side of the ``patch`` codec; the token width is ``3 p^2``.
         image_size: (height, width) of the composed camera image the codec sees.
         camera_layout: rows of camera keys composed into one image; default: the first camera on
@@ -186,7 +198,7 @@ class PatchWAMConfig(PreTrainedConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.preset not in PRESETS:
-            raise ValueError(f"Unknown preset {self.preset!r}; choose one of {sorted(PRESETS)}.")
+            raise ConfigError(f"Unknown preset {self.preset!r}; choose one of {sorted(PRESETS)}.")
         for name, value in PRESETS[self.preset].items():
             if getattr(self, name) is None:
                 setattr(self, name, value)
@@ -205,19 +217,24 @@ class PatchWAMConfig(PreTrainedConfig):
         }
         for name, (value, allowed) in choices.items():
             if value not in allowed:
-                raise ValueError(f"`{name}` must be one of {list(allowed)}, got {value!r}.")
+                raise ConfigError(f"`{name}` must be one of {list(allowed)}, got {value!r}.")
         if self.image_codec == "patch" and not self.patch_size:
-            raise ValueError("The `patch` image codec needs `patch_size` (for example `--policy.patch_size=8`).")
+            raise ConfigError("The `patch` image codec needs `patch_size` (for example `--policy.patch_size=8`).")
+        if self.image_codec == "pca" and not self.vae_path:
+            raise ConfigError(
+                "The `pca` image codec is loaded from `vae_path`: fit one to your frames with "
+                "`patchwam-fit-codec --dataset-root DATA --output DIR` and pass `--policy.vae_path=DIR`."
+            )
         if self.text_encoder == "hashed" and not self.text_width:
-            raise ValueError("The `hashed` text encoder needs `text_width` (for example `--policy.text_width=256`).")
+            raise ConfigError("The `hashed` text encoder needs `text_width` (for example `--policy.text_width=256`).")
         if self.n_action_steps > self.chunk_size or self.n_action_steps < 1:
-            raise ValueError(
+            raise ConfigError(
                 f"`n_action_steps` ({self.n_action_steps}) must lie in [1, chunk_size={self.chunk_size}]."
             )
         if self.num_inference_steps < 1:
-            raise ValueError(f"`num_inference_steps` must be at least 1, got {self.num_inference_steps}.")
+            raise ConfigError(f"`num_inference_steps` must be at least 1, got {self.num_inference_steps}.")
         if not self.future_scale > 0:
-            raise ValueError(f"`future_scale` must be positive, got {self.future_scale}.")
+            raise ConfigError(f"`future_scale` must be positive, got {self.future_scale}.")
 
     # ---- derived quantities ------------------------------------------------------------------
     @property

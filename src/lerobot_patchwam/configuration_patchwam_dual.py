@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from lerobot.configs import PreTrainedConfig
 
-from .configuration_patchwam import PatchWAMConfig
+from .configuration_patchwam import ConfigError, PatchWAMConfig
 
 # The expert's width per PatchWAM preset (paper: 1024 beside the 3072-wide FLUX.2 [klein] 4B).
 EXPERT_WIDTHS = {"paper": 1024, "cpu-small": 128, "tiny": 32}
@@ -41,9 +41,9 @@ class PatchWAMDualConfig(PatchWAMConfig):
         if self.expert_width is None:
             self.expert_width = EXPERT_WIDTHS[self.preset]
         if self.attention != "isolated":
-            raise ValueError(
+            raise ConfigError(
                 "The dual-expert control keeps the future frame and the actions apart (ImageWAM's "
                 f"visibility); `attention` must be 'isolated', got {self.attention!r}."
             )
         if self.interface != "patch":
-            raise ValueError("The dual-expert control embeds actions with its own linear layer; leave `interface` unset.")
+            raise ConfigError("The dual-expert control embeds actions with its own linear layer; leave `interface` unset.")

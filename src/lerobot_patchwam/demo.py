@@ -241,13 +241,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--action-noise", type=float, default=0.1)
     p.add_argument("--steps", type=int, default=None, help="override the config's number of updates")
     p.add_argument("--batch-size", type=int, default=None, help="override the config's batch size")
+    p.add_argument("--codec-token-dim", type=int, default=48,
+                   help="token width of the PCA frame codec, when the config uses `image_codec: pca`")
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--eval-batch-size", type=int, default=10)
-    p.add_argument("--episode-length", type=int, default=200)
+    p.add_argument("--episode-length", type=int, default=150,
+                   help="steps before an episode counts as failed (the expert needs 84-98 on drawer-open-v3)")
     p.add_argument("--eval-seed", type=int, default=1000)
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder's data")
     args = p.parse_args(argv)
 
+    from .pca_codec import fit_codec
     from .sim.record import record
 
     t0 = time.time()
@@ -267,6 +271,14 @@ def main(argv: list[str] | None = None) -> None:
     log.note(f"# record (python): patchwam-record --task {args.task} --episodes {args.heldout_episodes} "
              f"--image-size {args.image_size} --seed 100000 --root {out / 'heldout'}")
     record(args.task, out / "heldout", args.heldout_episodes, args.image_size, seed=100_000, overwrite=args.overwrite)
+    codec_flags = []
+    if train_cfg["policy"].get("image_codec") == "pca":
+        # the frozen frame codec is fitted to the recorded frames before policy training
+        codec_dir, patch = out / "codec", train_cfg["policy"].get("patch_size", 8)
+        log.note(f"# fit the frame codec (python): patchwam-fit-codec --dataset-root {out / 'data'} --output {codec_dir} "
+                 f"--patch-size {patch} --token-dim {args.codec_token_dim}")
+        fit_codec(out / "data", codec_dir, patch, args.codec_token_dim, overwrite=args.overwrite)
+        codec_flags = [f"--policy.vae_path={codec_dir}"]
     t_record = time.time()
 
     train_dir = out / "train"
@@ -275,7 +287,7 @@ def main(argv: list[str] | None = None) -> None:
     train_log = log.run([
         _bin("lerobot-train"), f"--config_path={args.config.resolve()}", f"--dataset.root={out / 'data'}",
         f"--dataset.repo_id=local/{args.task}", f"--steps={steps}", f"--batch_size={batch_size}",
-        f"--save_freq={steps}", f"--output_dir={train_dir}", "--policy.push_to_hub=false",
+        f"--save_freq={steps}", f"--output_dir={train_dir}", "--policy.push_to_hub=false", *codec_flags,
     ], report / "train.log")
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     rows = parse_training_log(train_log, log_freq)

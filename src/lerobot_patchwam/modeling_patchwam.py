@@ -33,6 +33,7 @@ from .encoders import (
 )
 from .flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, token_mse
 from .layout import SequenceLayout
+from .pca_codec import load_pca_codec
 
 TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -47,6 +48,8 @@ _LOADING_CHECKPOINT = contextvars.ContextVar("patchwam_loading_checkpoint", defa
 def build_image_codec(config: PatchWAMConfig) -> nn.Module:
     if config.image_codec == "patch":
         return PatchImageCodec(config.patch_size)
+    if config.image_codec == "pca":
+        return load_pca_codec(config.vae_path)
     return Flux2AutoencoderCodec.from_pretrained(config.vae_path, config.vae_subfolder, TORCH_DTYPES[config.dtype])
 
 
@@ -282,6 +285,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
     def reset(self):
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
         self.last_future_tokens: Tensor | None = None
+        self._last_reference: tuple[Tensor, Tensor] | None = None
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         if not self._has_time_axis(batch):
@@ -304,6 +308,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
         text_block, mask, x_ref = self._prefix(batch)
         actions, future = self.model.sample(text_block, mask, x_ref, self.config.num_inference_steps, noise)
         self.last_future_tokens = future
+        self._last_reference = (x_ref, self._compose(batch, 0 if self._has_time_axis(batch) else None))
         return actions
 
     @torch.no_grad()
@@ -314,12 +319,20 @@ class PatchWAMPolicy(PreTrainedPolicy):
         return self._action_queue.popleft()
 
     @torch.no_grad()
-    def decode_future(self, tokens: Tensor | None = None) -> Tensor:
-        """RGB (B, 3, H, W) in [0, 1] of predicted future-frame tokens (for previews, not control)."""
-        tokens = self.last_future_tokens if tokens is None else tokens
-        if tokens is None:
+    def decode_future(self) -> Tensor:
+        """RGB (B, 3, H, W) in [0, 1] of the last predicted future frame (for previews, not control).
+
+        With ``future_residual`` the model predicts the change from the current frame: the decoded
+        change is added to the real current frame, so a lossy codec's error on the current frame
+        (for example the ``pca`` codec's) does not enter the prediction.
+        """
+        if self.last_future_tokens is None:
             raise ValueError(
                 "No future frame to decode: call `predict_action_chunk` first (the dual-expert control "
                 "generates no future frame at inference)."
             )
-        return self.image_codec.decode(tokens, self.layout.grid)
+        future = self.image_codec.decode(self.last_future_tokens, self.layout.grid)
+        if not self.config.future_residual:
+            return future
+        x_ref, current = self._last_reference
+        return (current + future - self.image_codec.decode(x_ref, self.layout.grid)).clamp(0, 1)

@@ -8,8 +8,6 @@ once the new dataset is complete.
 from __future__ import annotations
 
 import contextlib
-import shutil
-import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -17,34 +15,26 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from ..atomic import atomic_folder
+
 
 @contextmanager
 def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, overwrite: bool = False,
                    use_videos: bool = False) -> Iterator[LeRobotDataset]:
     """Yield a dataset being recorded in a temporary folder; move it to ``root`` on success."""
-    root = Path(root)
-    if root.exists() and not overwrite:
-        raise FileExistsError(
-            f"The dataset root {root} already exists. Choose another root, or pass overwrite=True "
-            "(`--overwrite` on the command line) to replace it once the new dataset is complete."
-        )
-    root.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
-    dataset = None
-    try:
-        dataset = LeRobotDataset.create(repo_id, fps, features, root=staging / "ds", use_videos=use_videos)
-        yield dataset
-        dataset.finalize()
-        if root.exists():
-            shutil.rmtree(root)
-        (staging / "ds").rename(root)
-    finally:
-        if dataset is not None:
-            # Close the writers now: LeRobot's writers finalise themselves when garbage collected,
-            # which would otherwise write files into the staging folder after it is removed.
-            with contextlib.suppress(Exception):
-                dataset.finalize()
-        shutil.rmtree(staging, ignore_errors=True)
+    with atomic_folder(root, overwrite) as staging:
+        dataset = None
+        try:
+            staging.rmdir()  # LeRobotDataset.create makes its root itself
+            dataset = LeRobotDataset.create(repo_id, fps, features, root=staging, use_videos=use_videos)
+            yield dataset
+            dataset.finalize()
+        finally:
+            if dataset is not None:
+                # Close the writers now: LeRobot's writers finalise themselves when garbage collected,
+                # which would otherwise write files into the staging folder after it is removed.
+                with contextlib.suppress(Exception):
+                    dataset.finalize()
 
 
 def write_episodes(dataset: LeRobotDataset, episodes: Iterable[list[dict]]) -> int:
