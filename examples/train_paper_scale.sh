@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Paper scale: FLUX.2 [klein] 4B from its released weights, frozen FLUX.2 autoencoder and Qwen3-4B,
+# bf16, on LIBERO (HuggingFaceVLA/libero) with LeRobot's accelerate-based multi-GPU training.
+# configs/paper_libero.json has batch 8 per GPU: on 16 GPUs that is the paper's global batch of 128.
+# Needs the Hub (weights and data) and GPUs; log in with `hf auth login` to push checkpoints.
+set -euo pipefail
+GPUS=${GPUS:-16}
+
+accelerate launch --multi_gpu --num_processes="$GPUS" --mixed_precision=bf16 "$(which lerobot-train)" \
+  --config_path=configs/paper_libero.json --output_dir=outputs/patchwam_libero "$@"
+
+lerobot-eval --policy.path=outputs/patchwam_libero/checkpoints/last/pretrained_model \
+  --env.type=libero --env.task=libero_10 --eval.n_episodes=50 --eval.batch_size=10
