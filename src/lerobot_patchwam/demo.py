@@ -111,7 +111,8 @@ def zero_action_success(task: str, image_size: int, episodes: int, start_seed: i
 # ---- the world-model half ----------------------------------------------------------------------
 @torch.no_grad()
 def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, seed: int = 0,
-                         preview_path: Path | None = None, preview_count: int = 4) -> dict:
+                         preview_path: Path | None = None, preview_count: int = 4,
+                         num_inference_steps: int | None = None) -> dict:
     """PSNR/SSIM of the predicted frame H steps ahead vs. the real one, and of the copy baseline.
 
     Two predictions are scored: ``sampled`` starts the future frame from Gaussian noise, as the
@@ -127,6 +128,8 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
     from .modeling_patchwam import PatchWAMPolicy
 
     policy = PatchWAMPolicy.from_pretrained(checkpoint)
+    if num_inference_steps:  # more solver steps for the preview than for control, if asked
+        policy.config.num_inference_steps = num_inference_steps
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     meta = LeRobotDatasetMetadata("local/heldout", root=heldout_root)
     ds = LeRobotDataset("local/heldout", root=heldout_root, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
@@ -203,11 +206,12 @@ def write_report(report: Path, results: dict) -> None:
         f"| zero action | {100 * r['zero_action_success_rate']:.0f}% | {r['eval_episodes']} |",
         "",
         f"Evaluated with `lerobot-eval` on `--env.type=patchwam_metaworld`, seeds {r['eval_seed']}.."
-        f"{r['eval_seed'] + r['eval_episodes'] - 1}; videos: `{r['videos']}`.",
+        f"{r['eval_seed'] + r['eval_episodes'] - 1}; the policy replans every {r['n_action_steps']} actions "
+        f"with {r['control_steps']} Euler steps; videos: `{r['videos']}`.",
         "",
         "## World model: the frame 16 steps ahead",
         "",
-        f"On {wm['windows']} windows of {r['heldout_episodes']} held-out episodes:",
+        f"On {wm['windows']} windows of {r['heldout_episodes']} held-out episodes ({r['preview_steps']} Euler steps):",
         "",
         "| prediction | PSNR (dB) | SSIM |",
         "|---|---|---|",
@@ -243,6 +247,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--batch-size", type=int, default=None, help="override the config's batch size")
     p.add_argument("--codec-token-dim", type=int, default=48,
                    help="token width of the PCA frame codec, when the config uses `image_codec: pca`")
+    p.add_argument("--preview-steps", type=int, default=10,
+                   help="Euler steps for the scored future frames (control uses the config's)")
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--eval-batch-size", type=int, default=10)
     p.add_argument("--episode-length", type=int, default=150,
@@ -309,8 +315,11 @@ def main(argv: list[str] | None = None) -> None:
     zero = zero_action_success(args.task, args.image_size, args.eval_episodes, args.eval_seed, args.episode_length)
     t_eval = time.time()
 
-    wm = future_frame_metrics(checkpoint, out / "heldout", preview_path=report / "future_frames.png")
+    wm = future_frame_metrics(checkpoint, out / "heldout", preview_path=report / "future_frames.png",
+                              num_inference_steps=args.preview_steps)
     results = {
+        "preview_steps": args.preview_steps, "control_steps": train_cfg["policy"].get("num_inference_steps"),
+        "n_action_steps": train_cfg["policy"].get("n_action_steps"),
         "task": args.task, "preset": train_cfg["policy"].get("preset"), "steps": steps, "batch_size": batch_size,
         "episodes": data["episodes"], "frames": data["frames"], "image_size": args.image_size,
         "heldout_episodes": args.heldout_episodes, "eval_episodes": args.eval_episodes, "eval_seed": args.eval_seed,
