@@ -33,7 +33,7 @@ def test_dual_shares_patchwam_code_except_the_action_path():
 
 
 def _prefix(policy, tasks=("pick up the cube", "open the drawer now please")):
-    return policy._prefix(observation(tasks=list(tasks)))
+    return policy._prefix(observation(tasks=list(tasks)))[:3]  # text block, mask, x_ref
 
 
 @torch.no_grad()

@@ -11,7 +11,8 @@ from pathlib import Path
 
 @contextmanager
 def atomic_folder(target: str | Path, overwrite: bool = False) -> Iterator[Path]:
-    """Yield an empty staging folder beside ``target``; on success it replaces ``target``.
+    """Yield a path beside ``target``, not yet created, to write the new folder to; on success
+    that folder replaces ``target``.
 
     An existing ``target`` is refused unless ``overwrite``, and then replaced only once the new
     content is complete. On any error (or an interrupt) the staging folder is removed and
@@ -27,7 +28,6 @@ def atomic_folder(target: str | Path, overwrite: bool = False) -> Iterator[Path]
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.partial-", dir=target.parent))
     try:
         content = staging / "content"
-        content.mkdir()
         yield content
         if target.exists():
             shutil.rmtree(target)

@@ -262,8 +262,9 @@ class PatchWAMPolicy(PreTrainedPolicy):
     def _has_time_axis(self, batch: dict) -> bool:
         return batch[self.config.camera_keys[0]].ndim == 5
 
-    def _prefix(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
-        """``c``: the text block with the state token, the attention mask, and ``x_ref``."""
+    def _prefix(self, batch: dict) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``c``: the text block with the state token, the attention mask and ``x_ref``, and the
+        composed current image ``x_ref`` encodes."""
         timed = self._has_time_axis(batch)
         state = batch[OBS_STATE][:, 0] if timed else batch[OBS_STATE]
         B, device = state.shape[0], state.device
@@ -274,9 +275,10 @@ class PatchWAMPolicy(PreTrainedPolicy):
         feats, lengths = self.text_features(tasks, device)
         text_block = self.model.text_block(feats, lengths, state)
         mask = self.layout.attention_mask(lengths)
+        current = self._compose(batch, 0 if timed else None)
         with torch.no_grad():
-            x_ref = self.image_codec.encode(self._compose(batch, 0 if timed else None))
-        return text_block, mask, x_ref
+            x_ref = self.image_codec.encode(current)
+        return text_block, mask, x_ref, current
 
     # ---- LeRobot interface -------------------------------------------------------------------
     def get_optim_params(self) -> list[nn.Parameter]:
@@ -293,7 +295,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
                 "Training needs each camera at two times (the current frame and the frame H steps ahead): "
                 "load the dataset with this config's `observation_delta_indices`, as lerobot-train does."
             )
-        text_block, mask, x_ref = self._prefix(batch)
+        text_block, mask, x_ref, _ = self._prefix(batch)
         with torch.no_grad():
             x0 = self.image_codec.encode(self._compose(batch, -1))
         actions = batch[ACTION]
@@ -305,10 +307,10 @@ class PatchWAMPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
         """(B, H, A) normalised actions; the predicted future-frame tokens go to ``last_future_tokens``."""
-        text_block, mask, x_ref = self._prefix(batch)
+        text_block, mask, x_ref, current = self._prefix(batch)
         actions, future = self.model.sample(text_block, mask, x_ref, self.config.num_inference_steps, noise)
         self.last_future_tokens = future
-        self._last_reference = (x_ref, self._compose(batch, 0 if self._has_time_axis(batch) else None))
+        self._last_reference = (x_ref, current)
         return actions
 
     @torch.no_grad()

@@ -25,7 +25,6 @@ def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, ove
     with atomic_folder(root, overwrite) as staging:
         dataset = None
         try:
-            staging.rmdir()  # LeRobotDataset.create makes its root itself
             dataset = LeRobotDataset.create(repo_id, fps, features, root=staging, use_videos=use_videos)
             yield dataset
             dataset.finalize()
