@@ -32,6 +32,22 @@ install_render_libs() {
   fi
 }
 
+check_disk_space() {
+  # torch's PyPI build with its CUDA libraries is most of the ~6.5 GB environment; pip holds the
+  # downloaded wheels beside the unpacked files until it is done, so a first install needs more.
+  local need_gb=${PATCHWAM_SETUP_FREE_GB:-10} parent free_kb
+  "$venv/bin/python" -c 'import torch' >/dev/null 2>&1 && return 0
+  parent=$(realpath -m "$venv")
+  while [ ! -d "$parent" ]; do parent=$(dirname "$parent"); done
+  free_kb=$(df -Pk "$parent" | awk 'NR==2 {print $4}')
+  if [ -n "$free_kb" ] && [ "$free_kb" -lt $((need_gb * 1024 * 1024)) ]; then
+    echo "error: installing the environment needs about ${need_gb} GB of free disk; $((free_kb / 1024 / 1024)) GB is free under $parent." >&2
+    echo "Free some space (old virtual environments, clones or pip's cache: 'pip cache purge') and rerun." >&2
+    exit 1
+  fi
+}
+
+check_disk_space
 if [ ! -x "$venv/bin/python" ]; then
   py=$(find_python312) || { echo "error: Python 3.12 not found. Install it (for example 'pyenv install 3.12') and retry." >&2; exit 1; }
   echo "Creating $venv with $py"
