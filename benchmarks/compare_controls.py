@@ -7,8 +7,11 @@ controls, trained on the same data with the same seeds, batch size, optimizer an
 First, in one process, it counts trainable parameters and times one training step (batch 8) and
 one-chunk inference (K=10 and K=20) of each model (``--timing-only`` stops there). Then, for every
 model and seed, it runs ``lerobot-train`` and evaluates the intermediate and final checkpoints
-with ``lerobot-eval``. It writes ``results.json``, ``results.md`` (success with
-95% intervals over seeds, trainable parameters, times and ratios) and ``learning_curves.png``.
+with ``lerobot-eval`` (``--final-eval-episodes`` gives the final one more episodes; ``--jobs 2``
+uses both cores). It writes ``results.json``, ``results.md`` (success with 95% intervals over
+seeds, trainable parameters, times and ratios) and ``learning_curves.png``. Everything already
+trained or evaluated in ``--output`` is reused: a stopped comparison resumes, and raising the
+episode counts later runs only the new episodes.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import math
 import statistics
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
@@ -44,13 +48,27 @@ def mean_ci(values: list[float]) -> tuple[float, float]:
     return m, T_975.get(len(values) - 1, 1.96) * statistics.stdev(values) / math.sqrt(len(values))
 
 
-def evaluate(ckpt: Path, out: Path, args) -> float:
-    run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=patchwam_metaworld", f"--env.task={args.task}",
-         f"--env.observation_height={args.image_size}", f"--env.observation_width={args.image_size}",
-         f"--env.episode_length={args.episode_length}", f"--eval.n_episodes={args.eval_episodes}",
-         f"--eval.batch_size={min(args.eval_episodes, 10)}", "--eval.use_async_envs=false", "--seed=1000",
-         "--policy.device=cpu", f"--output_dir={out}"], out.with_suffix(".log"))
-    return json.loads((out / "eval_info.json").read_text())["overall"]["pc_success"] / 100
+EVAL_BLOCK = 10  # episodes per lerobot-eval call; block k runs seeds 1000 + 10k onwards
+
+
+def evaluate(ckpt: Path, out: Path, args, n_episodes: int) -> float:
+    """Success rate of a checkpoint over ``n_episodes`` episodes with seeds 1000, 1001, ...
+
+    Episodes run in blocks of ``EVAL_BLOCK`` consecutive seeds, each in its own folder; a block
+    already evaluated is read back, so raising ``--eval-episodes`` later runs only the new ones."""
+    successes = 0.0
+    for start in range(0, n_episodes, EVAL_BLOCK):
+        n = min(EVAL_BLOCK, n_episodes - start)
+        block = out / f"block{start // EVAL_BLOCK}"
+        info = block / "eval_info.json"
+        if not (info.exists() and json.loads(info.read_text())["overall"]["n_episodes"] == n):
+            run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=patchwam_metaworld",
+                 f"--env.task={args.task}", f"--env.observation_height={args.image_size}",
+                 f"--env.observation_width={args.image_size}", f"--env.episode_length={args.episode_length}",
+                 f"--eval.n_episodes={n}", f"--eval.batch_size={n}", "--eval.use_async_envs=false",
+                 f"--seed={1000 + start}", "--policy.device=cpu", f"--output_dir={block}"], block.with_suffix(".log"))
+        successes += json.loads(info.read_text())["overall"]["pc_success"] / 100 * n
+    return successes / n_episodes
 
 
 MODEL_FIELDS = {
@@ -67,8 +85,10 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
     the cost)."""
     from lerobot.configs import PreTrainedConfig
     from lerobot.datasets.factory import resolve_delta_timestamps
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.policies.factory import make_policy, make_pre_post_processors
+
+    from lerobot_patchwam.datasets import open_dataset
 
     meta = LeRobotDatasetMetadata("local/data", root=data)
     out = {}
@@ -78,7 +98,7 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
         torch.manual_seed(0)
         policy = make_policy(cfg, ds_meta=meta)
         pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
-        ds = LeRobotDataset("local/data", root=data, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+        ds = open_dataset(data, delta_timestamps=resolve_delta_timestamps(cfg, meta))
         items = [ds[i] for i in range(8)]
         keys = ("observation.image", "observation.state", "action", "action_is_pad")
         batch = pre({**{k: torch.stack([it[k] for it in items]) for k in keys}, "task": [it["task"] for it in items]})
@@ -121,11 +141,15 @@ def main():
     p.add_argument("--eval-every", type=int, default=300)
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per intermediate checkpoint")
+    p.add_argument("--final-eval-episodes", type=int, default=None,
+                   help="episodes for the final checkpoint (default: --eval-episodes)")
+    p.add_argument("--jobs", type=int, default=1, help="training/evaluation runs at once (one core each)")
     p.add_argument("--episode-length", type=int, default=200)
     p.add_argument("--models", nargs="+", default=list(MODEL_FIELDS))
     p.add_argument("--timing-only", action="store_true", help="only measure parameters and times")
     args = p.parse_args()
+    args.final_eval_episodes = args.final_eval_episodes or args.eval_episodes
     out = args.output.resolve()
     out.mkdir(parents=True, exist_ok=True)
     data = args.data
@@ -140,27 +164,33 @@ def main():
         print(json.dumps(timing, indent=2))
         (out / "timing.json").write_text(json.dumps(timing, indent=2))
         return
+    def train_and_evaluate(seed: int, name: str) -> dict[int, float]:
+        run_dir = out / "runs" / f"{name.replace(' ', '_')}_seed{seed}"
+        ckpts = run_dir / "train" / "checkpoints"
+        if not (ckpts / "last").exists():
+            policy_type, fields = MODEL_FIELDS[name]
+            run([str(BIN / "lerobot-train"), f"--policy.type={policy_type}",
+                 *(f"--policy.{k}={v}" for k, v in fields.items()), f"--policy.preset={args.preset}",
+                 "--policy.n_action_steps=8", "--policy.device=cpu", "--policy.push_to_hub=false",
+                 f"--dataset.repo_id=local/{args.task}", f"--dataset.root={data}", f"--steps={args.steps}",
+                 f"--batch_size={args.batch_size}", f"--save_freq={args.eval_every}", f"--seed={seed}",
+                 "--num_workers=1", "--log_freq=50", "--wandb.enable=false", f"--output_dir={run_dir / 'train'}"],
+                run_dir.with_suffix(".train.log"))
+        by_step = {}
+        for step in range(args.eval_every, args.steps + 1, args.eval_every):
+            episodes = args.final_eval_episodes if step == args.steps else args.eval_episodes
+            by_step[step] = evaluate(ckpts / f"{step:06d}" / "pretrained_model", run_dir / f"eval_{step}", args, episodes)
+            print(f"{name} seed {seed} step {step}: success {by_step[step]:.2f} over {episodes} episodes", flush=True)
+        return by_step
+
+    # Seed-major, so that an interrupted comparison still covers every model; --jobs runs at once.
+    runs = [(seed, name) for seed in args.seeds for name in args.models]
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        results = list(pool.map(lambda r: train_and_evaluate(*r), runs))
     curves: dict[str, dict[int, list[float]]] = {m: {} for m in args.models}
-    for seed in args.seeds:  # seed-major: an interrupted comparison still covers every model
-        for name in args.models:
-            run_dir = out / "runs" / f"{name.replace(' ', '_')}_seed{seed}"
-            ckpts = run_dir / "train" / "checkpoints"
-            if not (ckpts / "last").exists():
-                policy_type, fields = MODEL_FIELDS[name]
-                run([str(BIN / "lerobot-train"), f"--policy.type={policy_type}",
-                     *(f"--policy.{k}={v}" for k, v in fields.items()), f"--policy.preset={args.preset}",
-                     "--policy.n_action_steps=8", "--policy.device=cpu", "--policy.push_to_hub=false",
-                     f"--dataset.repo_id=local/{args.task}", f"--dataset.root={data}", f"--steps={args.steps}",
-                     f"--batch_size={args.batch_size}", f"--save_freq={args.eval_every}", f"--seed={seed}",
-                     "--num_workers=1", "--log_freq=50", "--wandb.enable=false", f"--output_dir={run_dir / 'train'}"],
-                    run_dir.with_suffix(".train.log"))
-            for step in range(args.eval_every, args.steps + 1, args.eval_every):
-                ckpt = ckpts / f"{step:06d}" / "pretrained_model"
-                eval_dir = run_dir / f"eval_{step}"
-                sr = (json.loads((eval_dir / "eval_info.json").read_text())["overall"]["pc_success"] / 100
-                      if (eval_dir / "eval_info.json").exists() else evaluate(ckpt, eval_dir, args))
-                curves[name].setdefault(step, []).append(sr)
-                print(f"{name} seed {seed} step {step}: success {sr:.2f}", flush=True)
+    for (seed, name), by_step in zip(runs, results):
+        for step, sr in by_step.items():
+            curves[name].setdefault(step, []).append(sr)
     summary = {}
     for name in args.models:
         final = curves[name][args.steps]
@@ -177,7 +207,7 @@ def main():
 
 def write_markdown(path: Path, summary: dict, args) -> None:
     lines = [f"{args.task}, {args.preset}, {args.steps} updates of batch {args.batch_size}, seeds {args.seeds}, "
-             f"{args.eval_episodes} evaluation episodes per checkpoint", "",
+             f"{args.final_eval_episodes} evaluation episodes for the final checkpoint, {args.eval_episodes} for the others", "",
              "| model | success (mean ± 95% CI over seeds) | per seed | trainable params | train step (s) | chunk K=10 (s) | chunk K=20 (s) | K=20 time / dual |",
              "|---|---|---|---|---|---|---|---|"]
     for name, s in summary.items():

@@ -110,3 +110,19 @@ def test_record_train_eval_through_the_real_clis(tmp_path, task, env_type):
         "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}")
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1
+
+
+def test_image_datasets_are_recorded_and_opened_without_probing_a_video_decoder(tmp_path, monkeypatch):
+    # Where FFmpeg's libraries are missing, LeRobot's probe logs a long torchcodec traceback; an
+    # image-only dataset never decodes video, so neither the recorder nor open_dataset may probe.
+    import lerobot.datasets.lerobot_dataset as lerobot_dataset
+
+    from lerobot_patchwam.datasets import open_dataset
+
+    def probe():
+        raise AssertionError("the video decoder was probed")
+
+    monkeypatch.setattr(lerobot_dataset, "get_safe_default_video_backend", probe)
+    record("FetchReach", tmp_path / "ds", episodes=1, image_size=32, progress=False)
+    ds = open_dataset(tmp_path / "ds")
+    assert ds.num_episodes == 1 and ds[0]["observation.image"].shape == (3, 32, 32)

@@ -121,9 +121,10 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
     noise in both.
     """
     from lerobot.datasets.factory import resolve_delta_timestamps
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.policies.factory import make_pre_post_processors
 
+    from .datasets import open_dataset
     from .metrics import psnr, ssim
     from .modeling_patchwam import PatchWAMPolicy
 
@@ -132,7 +133,7 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
         policy.config.num_inference_steps = num_inference_steps
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     meta = LeRobotDatasetMetadata("local/heldout", root=heldout_root)
-    ds = LeRobotDataset("local/heldout", root=heldout_root, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+    ds = open_dataset(heldout_root, "local/heldout", delta_timestamps=resolve_delta_timestamps(policy.config, meta))
     H = policy.config.chunk_size
     # windows whose future frame lies inside the episode
     idx = [i for i in range(0, len(ds), stride) if not bool(ds[i][f"{IMAGE_KEY}_is_pad"][1])]

@@ -103,9 +103,9 @@ def load_pca_codec(path: str) -> PCAPatchCodec:
 
 def dataset_frames(root: Path, image_key: str | None = None, max_frames: int = 4096) -> Tensor:
     """Up to ``max_frames`` frames, evenly spaced, of one camera of a local LeRobotDataset."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from .datasets import open_dataset
 
-    dataset = LeRobotDataset("local/frames", root=root)
+    dataset = open_dataset(root, "local/frames")
     cameras = dataset.meta.camera_keys
     if not cameras:
         raise ValueError(f"The dataset at {root} has no camera features to fit an image codec to.")

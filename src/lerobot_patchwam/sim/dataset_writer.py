@@ -25,7 +25,9 @@ def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, ove
     with atomic_folder(root, overwrite) as staging:
         dataset = None
         try:
-            dataset = LeRobotDataset.create(repo_id, fps, features, root=staging, use_videos=use_videos)
+            # Frames stored as images need no video decoder: name PyAV rather than have LeRobot probe one.
+            dataset = LeRobotDataset.create(repo_id, fps, features, root=staging, use_videos=use_videos,
+                                            video_backend=None if use_videos else "pyav")
             yield dataset
             dataset.finalize()
         finally:
