@@ -180,7 +180,9 @@ def main():
         for step in range(args.eval_every, args.steps + 1, args.eval_every):
             episodes = args.final_eval_episodes if step == args.steps else args.eval_episodes
             by_step[step] = evaluate(ckpts / f"{step:06d}" / "pretrained_model", run_dir / f"eval_{step}", args, episodes)
-            print(f"{name} seed {seed} step {step}: success {by_step[step]:.2f} over {episodes} episodes", flush=True)
+            # one write per line: runs in other threads print too
+            print(f"{name} seed {seed} step {step}: success {by_step[step]:.2f} over {episodes} episodes\n",
+                  end="", flush=True)
         return by_step
 
     # Seed-major, so that an interrupted comparison still covers every model; --jobs runs at once.
