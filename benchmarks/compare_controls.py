@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import statistics
 import subprocess
 import sys
@@ -62,6 +63,7 @@ def evaluate(ckpt: Path, out: Path, args, n_episodes: int) -> float:
         block = out / f"block{start // EVAL_BLOCK}"
         info = block / "eval_info.json"
         if not (info.exists() and json.loads(info.read_text())["overall"]["n_episodes"] == n):
+            shutil.rmtree(block, ignore_errors=True)  # a stopped or smaller block is run again whole
             run([str(BIN / "lerobot-eval"), f"--policy.path={ckpt}", "--env.type=patchwam_metaworld",
                  f"--env.task={args.task}", f"--env.observation_height={args.image_size}",
                  f"--env.observation_width={args.image_size}", f"--env.episode_length={args.episode_length}",
