@@ -110,6 +110,33 @@ def test_record_train_eval_through_the_real_clis(tmp_path, task, env_type):
         "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}")
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1
+    if env_type == "patchwam_metaworld":
+        steps_on_stock_metaworld(ckpt, task, steps=3)
+
+
+def steps_on_stock_metaworld(ckpt, task, steps):
+    """The checkpoint runs LeRobot's own evaluation rollout on the stock ``--env.type=metaworld``
+    (480x480 frames, resized by the policy); the stock env's 500-step episodes are cut to ``steps``,
+    which lerobot-eval has no flag for."""
+    import torch
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.envs.configs import MetaworldEnv
+    from lerobot.envs.factory import make_env, make_env_pre_post_processors
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from lerobot.scripts.lerobot_eval import rollout
+
+    env_cfg = MetaworldEnv(task=task)
+    vec_env = make_env(env_cfg, n_envs=1)[task][0]
+    vec_env.envs[0].unwrapped._max_episode_steps = steps
+    cfg = PreTrainedConfig.from_pretrained(ckpt)
+    cfg.pretrained_path = ckpt
+    policy = make_policy(cfg, env_cfg=env_cfg).eval()
+    pre, post = make_pre_post_processors(cfg, pretrained_path=str(ckpt))
+    env_pre, env_post = make_env_pre_post_processors(env_cfg, cfg)
+    with torch.no_grad():
+        out = rollout(vec_env, policy, env_pre, env_post, pre, post, seeds=[0])
+    vec_env.close()
+    assert out["action"].shape == (1, steps, 4) and torch.isfinite(out["action"]).all()
 
 
 def test_image_datasets_are_recorded_and_opened_without_probing_a_video_decoder(tmp_path, monkeypatch):
