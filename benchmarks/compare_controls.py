@@ -202,6 +202,11 @@ def main():
         summary[name] = {"success_mean": m, "success_ci95": ci, "per_seed": final,
                          "curve": {s: statistics.fmean(v) for s, v in sorted(curves[name].items())},
                          **timing.get(name, {})}
+        if "PatchWAM" in curves and name != "PatchWAM":
+            # Paired over training seeds (same seed, same evaluation episodes): the seed-to-seed
+            # spread that both models share drops out of the difference.
+            diffs = [a - b for a, b in zip(final, curves["PatchWAM"][args.steps], strict=True)]
+            summary[name]["minus_patchwam_mean"], summary[name]["minus_patchwam_ci95"] = mean_ci(diffs)
     (out / "results.json").write_text(json.dumps({"args": vars(args) | {"output": str(out), "data": str(data)},
                                                   "models": summary}, indent=2, default=str))
     write_markdown(out / "results.md", summary, args)
@@ -212,12 +217,14 @@ def main():
 def write_markdown(path: Path, summary: dict, args) -> None:
     lines = [f"{args.task}, {args.preset}, {args.steps} updates of batch {args.batch_size}, seeds {args.seeds}, "
              f"{args.final_eval_episodes} evaluation episodes for the final checkpoint, {args.eval_episodes} for the others", "",
-             "| model | success (mean ± 95% CI over seeds) | per seed | trainable params | train step (s) | chunk K=10 (s) | chunk K=20 (s) | K=20 time / dual |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| model | success (mean ± 95% CI over seeds) | per seed | minus PatchWAM (paired over seeds) | trainable params | train step (s) | chunk K=10 (s) | chunk K=20 (s) | K=20 time / dual |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, s in summary.items():
+        paired = (f"{100 * s['minus_patchwam_mean']:+.1f} ± {100 * s['minus_patchwam_ci95']:.1f}"
+                  if "minus_patchwam_mean" in s else "-")
         lines.append(
             f"| {name} | {100 * s['success_mean']:.0f}% ± {100 * s['success_ci95']:.0f} | "
-            f"{', '.join(f'{100 * v:.0f}%' for v in s['per_seed'])} | {s.get('trainable_parameters', '')} | "
+            f"{', '.join(f'{100 * v:.0f}%' for v in s['per_seed'])} | {paired} | {s.get('trainable_parameters', '')} | "
             f"{s.get('train_step_s', float('nan')):.3f} | {s.get('chunk_K10_s', float('nan')):.3f} | "
             f"{s.get('chunk_K20_s', float('nan')):.3f} | {s.get('chunk_K20_over_dual', float('nan')):.2f} |")
     path.write_text("\n".join(lines) + "\n")
