@@ -21,12 +21,12 @@ import math
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from diffusers import ConfigMixin, ModelMixin
 from diffusers.configuration_utils import register_to_config
 from torch import Tensor
 
 from .atomic import atomic_folder
+from .encoders import PatchImageCodec
 
 
 class PCAPatchCodec(ModelMixin, ConfigMixin):
@@ -43,6 +43,7 @@ class PCAPatchCodec(ModelMixin, ConfigMixin):
         self.register_buffer("basis", torch.zeros(n, token_dim))  # P, orthonormal columns
         self.register_buffer("mean", torch.zeros(n))  # m
         self.register_buffer("scale", torch.ones(()))  # s
+        self.patches = PatchImageCodec(patch_size)  # the pixel patches x, in [-1, 1]; no state
         self.requires_grad_(False)
 
     @property
@@ -53,19 +54,13 @@ class PCAPatchCodec(ModelMixin, ConfigMixin):
     def downsample(self) -> int:
         return self.config.patch_size
 
-    def _patches(self, images: Tensor) -> Tensor:
-        x = F.pixel_unshuffle(images.float() * 2 - 1, self.config.patch_size)  # (B, 3 p^2, h, w)
-        return x.flatten(2).transpose(1, 2)
-
     @torch.no_grad()
     def encode(self, images: Tensor) -> Tensor:
-        return (self._patches(images) - self.mean) @ self.basis / self.scale
+        return (self.patches.encode(images.float()) - self.mean) @ self.basis / self.scale
 
     @torch.no_grad()
     def decode(self, tokens: Tensor, grid: tuple[int, int]) -> Tensor:
-        x = (tokens.float() * self.scale) @ self.basis.T + self.mean
-        x = x.transpose(1, 2).unflatten(2, grid)
-        return ((F.pixel_shuffle(x, self.config.patch_size) + 1) / 2).clamp(0, 1)
+        return self.patches.decode((tokens.float() * self.scale) @ self.basis.T + self.mean, grid)
 
     @classmethod
     @torch.no_grad()
@@ -76,7 +71,7 @@ class PCAPatchCodec(ModelMixin, ConfigMixin):
         if frames.shape[-2] % patch_size or frames.shape[-1] % patch_size:
             raise ValueError(f"Frames of {frames.shape[-2]}x{frames.shape[-1]} do not tile into {patch_size}-pixel patches.")
         codec = cls(patch_size, token_dim)
-        patches = codec._patches(frames).reshape(-1, 3 * patch_size**2).double()
+        patches = codec.patches.encode(frames.float()).reshape(-1, 3 * patch_size**2).double()
         if patches.shape[0] <= token_dim:
             raise ValueError(f"{patches.shape[0]} patches cannot determine {token_dim} components: record more frames.")
         mean = patches.mean(0)
