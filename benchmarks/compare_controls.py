@@ -86,7 +86,6 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
     fresh for the dataset's features and measured in this one process (weights do not change
     the cost)."""
     from lerobot.configs import PreTrainedConfig
-    from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
@@ -100,7 +99,7 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
         torch.manual_seed(0)
         policy = make_policy(cfg, ds_meta=meta)
         pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
-        ds = open_dataset(data, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+        ds = open_dataset(data, policy_config=cfg)
         items = [ds[i] for i in range(8)]
         keys = ("observation.image", "observation.state", "action", "action_is_pad")
         batch = pre({**{k: torch.stack([it[k] for it in items]) for k in keys}, "task": [it["task"] for it in items]})

@@ -13,8 +13,6 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import torch
-from lerobot.datasets.factory import resolve_delta_timestamps
-from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_pre_post_processors
 
 from lerobot_patchwam.datasets import open_dataset
@@ -29,8 +27,7 @@ args = p.parse_args()
 
 policy = PatchWAMPolicy.from_pretrained(args.checkpoint).eval()
 pre, post = make_pre_post_processors(policy.config, pretrained_path=str(args.checkpoint))
-meta = LeRobotDatasetMetadata("local/data", root=args.dataset_root)
-dataset = open_dataset(args.dataset_root, delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+dataset = open_dataset(args.dataset_root, policy_config=policy.config)
 item = dataset[args.frame]  # every camera at t and t + 16 (the policy's observation_delta_indices)
 camera = policy.config.camera_keys[0]
 

@@ -10,15 +10,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
 
-def video_backend_for(meta: LeRobotDatasetMetadata) -> str | None:
+def video_backend_for(has_videos: bool) -> str | None:
     """``"pyav"`` for a dataset without videos; ``None`` (LeRobot's own choice) otherwise."""
-    return None if meta.video_keys else "pyav"
+    return None if has_videos else "pyav"
 
 
-def open_dataset(root: str | Path, repo_id: str = "local/data", **kwargs) -> LeRobotDataset:
-    """A local ``LeRobotDataset`` at ``root``; ``kwargs`` go to ``LeRobotDataset``."""
+def open_dataset(root: str | Path, repo_id: str = "local/data", policy_config: PreTrainedConfig | None = None,
+                 **kwargs) -> LeRobotDataset:
+    """A local ``LeRobotDataset`` at ``root``; with ``policy_config``, each item holds the frames
+    and actions that policy trains on (its delta timestamps, as ``lerobot-train`` loads them).
+    ``kwargs`` go to ``LeRobotDataset``."""
     meta = LeRobotDatasetMetadata(repo_id, root=root)
-    return LeRobotDataset(repo_id, root=root, video_backend=video_backend_for(meta), **kwargs)
+    if policy_config is not None:
+        kwargs["delta_timestamps"] = resolve_delta_timestamps(policy_config, meta)
+    return LeRobotDataset(repo_id, root=root, video_backend=video_backend_for(bool(meta.video_keys)), **kwargs)

@@ -120,8 +120,6 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
     which follows the deterministic flow to a less noisy, more averaged frame. Actions start from
     noise in both.
     """
-    from lerobot.datasets.factory import resolve_delta_timestamps
-    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.policies.factory import make_pre_post_processors
 
     from .datasets import open_dataset
@@ -132,8 +130,7 @@ def future_frame_metrics(checkpoint: Path, heldout_root: Path, stride: int = 8, 
     if num_inference_steps:  # more solver steps for the preview than for control, if asked
         policy.config.num_inference_steps = num_inference_steps
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
-    meta = LeRobotDatasetMetadata("local/heldout", root=heldout_root)
-    ds = open_dataset(heldout_root, "local/heldout", delta_timestamps=resolve_delta_timestamps(policy.config, meta))
+    ds = open_dataset(heldout_root, "local/heldout", policy.config)
     H = policy.config.chunk_size
     # windows whose future frame lies inside the episode
     idx = [i for i in range(0, len(ds), stride) if not bool(ds[i][f"{IMAGE_KEY}_is_pad"][1])]

@@ -16,6 +16,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ..atomic import atomic_folder
+from ..datasets import video_backend_for
 
 
 @contextmanager
@@ -25,9 +26,8 @@ def atomic_dataset(repo_id: str, root: str | Path, fps: int, features: dict, ove
     with atomic_folder(root, overwrite) as staging:
         dataset = None
         try:
-            # Frames stored as images need no video decoder: name PyAV rather than have LeRobot probe one.
             dataset = LeRobotDataset.create(repo_id, fps, features, root=staging, use_videos=use_videos,
-                                            video_backend=None if use_videos else "pyav")
+                                            video_backend=video_backend_for(use_videos))
             yield dataset
             dataset.finalize()
         finally:
