@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
+from compare_controls import run  # benchmarks/ is on the path when run as a script
 from lerobot_patchwam.demo import future_frame_metrics
 from lerobot_patchwam.pca_codec import fit_codec
 
@@ -55,8 +55,7 @@ def main():
                    f"--dataset.root={args.data}", "--dataset.repo_id=local/drawer-open-v3", f"--steps={args.steps}",
                    f"--save_freq={args.steps}", f"--output_dir={run_dir}", f"--policy.vae_path={codec}",
                    *VARIANTS[name]]
-            with open(out / f"variant{i}.log", "w") as log:
-                subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=True)
+            run(cmd, out / f"variant{i}.log")
         results[name] = future_frame_metrics(ckpt, args.heldout)
         print(name, results[name], flush=True)
     (out / "results.json").write_text(json.dumps(results, indent=2))
