@@ -27,6 +27,8 @@ over tasks and seeds, updates, training and evaluation time, saved parameters) a
 ``--eval-every-minutes``, ``learning_curves.png``. Resumable: recorded data, fitted codecs,
 finished trainings and evaluated blocks of 10 episodes are reused; a training that was stopped
 before its budget was spent is started again from scratch (a wall-clock budget cannot be resumed).
+The tables gather every finished run under ``--output``, so two processes given disjoint ``--tasks``
+(one per core) can share one output folder.
 """
 
 from __future__ import annotations
@@ -281,7 +283,6 @@ def main(argv: list[str] | None = None):
     out.mkdir(parents=True, exist_ok=True)
     # one dataset (and codec) per task, or one of all MT10 for --multitask
     groups = [("mt10", list(MT10_TASKS))] if args.multitask else [(t, [t]) for t in args.tasks]
-    rows = []
     for name, tasks in groups:
         data, codec = out / "data" / name, out / "codec" / name
         if not data.exists():
@@ -291,9 +292,21 @@ def main(argv: list[str] | None = None):
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else [args.peer_seed]:
                 run_dir = out / "runs" / name / f"{model.replace(' ', '_')}_seed{seed}"
-                rows += run_model(model, seed, data, codec, run_dir, tasks, args.multitask, args)
-                write_results(out, rows, args)
+                rows = run_model(model, seed, data, codec, run_dir, tasks, args.multitask, args)
+                (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
+                write_results(out, finished_rows(out), args)
     print((out / "results.md").read_text())
+
+
+def finished_rows(out: Path) -> list[dict]:
+    """The rows of every evaluated run under ``out`` (also those of another process running other
+    tasks into the same folder), in the order of ``TASKS``/MT10, ``MODELS`` and seed."""
+    rows = [r for f in (out / "runs").glob("*/*/rows.json") for r in json.loads(f.read_text())]
+    order = {t: i for i, t in enumerate((*TASKS, *MT10_TASKS))}
+    return sorted(
+        rows,
+        key=lambda r: (order.get(r["task"], len(order)), r["task"], MODELS.index(r["model"]), r["seed"]),
+    )
 
 
 def write_results(out: Path, rows: list[dict], args) -> None:

@@ -148,6 +148,10 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     run_comparison(argv, monkeypatch, fake)
     assert fake.trained == [] and fake.evaluated == []
     assert json.loads((tmp_path / "results.json").read_text())["rows"] == rows
+    # a second process given other tasks writes tables of every finished run in the folder
+    argv.remove("reach-v3")
+    run_comparison(argv, monkeypatch, fake)
+    assert fake.trained == [] and json.loads((tmp_path / "results.json").read_text())["rows"] == rows
 
 
 def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong_instruction(
