@@ -1,10 +1,10 @@
 import pytest
 import torch
-from helpers import policy_features, tiny_policy
+from helpers import CAM, policy_features, tiny_policy
 
 from lerobot_patchwam.core.cameras import check_camera_layout, compose_cameras
 from lerobot_patchwam.core.image_codecs import PatchImageCodec
-from lerobot_patchwam.core.text_encoders import HashedWordTextEncoder, TextFeatureCache
+from lerobot_patchwam.core.text_encoders import HashedWordTextEncoder, TextFeatureCache, WordLlamaTextEncoder
 from lerobot_patchwam.patchwam.configuration_patchwam import (
     ConfigError,
     PatchWAMConfig,
@@ -113,6 +113,33 @@ def test_hashed_text_features_distinguish_tasks_and_are_deterministic():
     assert (a[0] - b[0]).abs().max() > 0.1
     torch.testing.assert_close(HashedWordTextEncoder(64, 8)("open the drawer"), a)
     assert enc("one two three four five six seven eight nine ten").shape[0] == 8
+
+
+def test_wordllama_features_are_pretrained_sub_word_embeddings_cut_to_nested_widths():
+    enc = WordLlamaTextEncoder(width=256, max_tokens=16)
+    drawer, close, puck = enc("open the drawer"), enc("close the drawer"), enc("pick up the puck")
+    assert drawer.shape == (4, 256)  # sub-words: open, the, dra, wer
+    torch.testing.assert_close(drawer[1:], close[1:])  # shared tokens, same features
+    # pretrained, not random: the opposite verb on the same object is nearer than another task
+    sim = lambda a, b: torch.cosine_similarity(a.mean(0), b.mean(0), dim=0)  # noqa: E731
+    assert sim(drawer, close) > 0.5 > sim(drawer, puck) + 0.3
+    torch.testing.assert_close(WordLlamaTextEncoder(64, 16)("open the drawer"), drawer[:, :64])
+    assert WordLlamaTextEncoder(128, 2)("open the drawer").shape == (2, 128)
+
+
+def test_a_wordllama_width_it_does_not_have_is_refused_at_parse_time_and_the_policy_runs_with_it():
+    with pytest.raises(ConfigError, match=r"text_width.*=100.*--policy.text_width=256"):
+        PatchWAMConfig(preset="tiny", text_encoder="wordllama", text_width=100)
+    policy = tiny_policy(action_dim=4, state_dim=4, text_encoder="wordllama")
+    assert policy.text_features.encoder.width == 64  # the tiny preset's text width
+    obs = {
+        "observation.state": torch.zeros(1, 4),
+        CAM: torch.rand(1, 3, 32, 32),
+        "task": ["open the drawer"],
+    }
+    with torch.no_grad():
+        assert policy.predict_action_chunk(obs).shape == (1, policy.config.chunk_size, 4)
+    assert not any("text_encoder" in k for k in policy.state_dict())  # frozen, rebuilt from the package
 
 
 def test_text_cache_encodes_each_instruction_once_and_pads():

@@ -14,7 +14,8 @@ FLUX2_KLEIN_BASE_4B = "black-forest-labs/FLUX.2-klein-base-4B"
 RANDOM_INIT = "random"
 
 IMAGE_CODECS = ("flux2_vae", "patch", "pca")
-TEXT_ENCODERS = ("qwen3", "hashed")
+TEXT_ENCODERS = ("qwen3", "hashed", "wordllama")
+WORDLLAMA_WIDTHS = (64, 128, 256)  # WordLlama's nested widths, cut from its 256-wide table
 ACTION_INTERFACES = ("patch", "learned_linear")
 ATTENTION_MODES = ("joint", "isolated")
 PREFIX_CONDITIONINGS = ("noisy", "clean")

@@ -4,6 +4,9 @@
   hidden states of layers 9, 18, 27 concatenated: 3 x 2560 = 7680 for Qwen3-4B).
 - :class:`HashedWordTextEncoder`: a fixed random embedding per word, derived from the word itself;
   no download, no parameters, and different instructions get different features.
+- :class:`WordLlamaTextEncoder`: WordLlama's pretrained token embeddings (Llama-2's 32,000
+  sub-word tokens, 256 wide, trained for sentence similarity), which ship inside the ``wordllama``
+  package on PyPI: a pretrained text model at laptop scale with nothing to download from the Hub.
 
 Both are frozen: the policy keeps them out of its state dict and its optimizer, and they are
 rebuilt from their own sources when a checkpoint loads.
@@ -14,6 +17,7 @@ from __future__ import annotations
 import re
 import zlib
 from collections.abc import Sequence
+from pathlib import Path
 
 import torch
 from torch import Tensor, nn
@@ -41,6 +45,49 @@ class HashedWordTextEncoder(nn.Module):
             g = torch.Generator().manual_seed(self.seed * 1_000_003 + zlib.crc32(word.encode()))
             rows.append(torch.randn(self.width, generator=g))
         return torch.stack(rows) if rows else torch.zeros(0, self.width)
+
+
+class WordLlamaTextEncoder(nn.Module):
+    """WordLlama's token embeddings (``l2_supercat``, 256 wide), one row per sub-word token.
+
+    The weights are the ones inside the ``wordllama`` wheel (``pip install
+    'lerobot_policy_patchwam[text]'``); nothing is downloaded. WordLlama trains its embedding as
+    nested (Matryoshka) widths, so ``width`` 64 or 128 keeps the first columns, as
+    ``WordLlama.load(trunc_dim=...)`` does. Unlike the hashed words, related words and sub-words
+    ("drawer"/"drawers", "open"/"close") get related features.
+    """
+
+    def __init__(self, width: int, max_tokens: int):
+        super().__init__()
+        from ..presets import WORDLLAMA_WIDTHS
+
+        if width not in WORDLLAMA_WIDTHS:
+            raise ValueError(
+                f"The wordllama text encoder is 256 wide and can be cut to {list(WORDLLAMA_WIDTHS)}, "
+                f"not {width}: set `--policy.text_width` to one of those."
+            )
+        import importlib.util
+
+        spec = importlib.util.find_spec("wordllama")
+        if spec is None:
+            raise ImportError(
+                "`--policy.text_encoder=wordllama` needs the wordllama package: "
+                "pip install 'lerobot_policy_patchwam[text]'."
+            )
+        from safetensors.torch import load_file
+        from tokenizers import Tokenizer
+
+        # The files inside the wheel, read directly: WordLlama.load (0.4) looks for the tokenizer in
+        # `tokenizer/` while the wheel ships it in `tokenizers/`, and so downloads it from the Hub.
+        root = Path(spec.submodule_search_locations[0])
+        self.tokenizer = Tokenizer.from_file(str(root / "tokenizers" / "l2_supercat_tokenizer_config.json"))
+        table = load_file(root / "weights" / "l2_supercat_256.safetensors")["embedding.weight"]
+        self.register_buffer("table", table[:, :width].float(), persistent=False)
+        self.width, self.max_tokens = width, max_tokens
+
+    def forward(self, text: str) -> Tensor:
+        ids = self.tokenizer.encode(text, add_special_tokens=False).ids[: self.max_tokens]
+        return self.table[torch.tensor(ids, dtype=torch.long)]
 
 
 class Qwen3TextEncoder(nn.Module):
@@ -125,6 +172,8 @@ def build_text_encoder(config) -> nn.Module:
 
     if config.text_encoder == "hashed":
         return HashedWordTextEncoder(config.text_width, config.max_text_tokens)
+    if config.text_encoder == "wordllama":
+        return WordLlamaTextEncoder(config.text_width, config.max_text_tokens)
     return Qwen3TextEncoder.from_pretrained(
         config.text_encoder_path,
         config.text_encoder_subfolder,

@@ -28,6 +28,7 @@ from ..presets import (
     RANDOM_INIT,
     TEXT_ENCODERS,
     TORCH_DTYPES,
+    WORDLLAMA_WIDTHS,
 )
 
 
@@ -117,10 +118,13 @@ class PatchWAMConfig(PreTrainedConfig):
             4:3 camera keeps its aspect ratio (192 x 256 and 96 x 128). Each row height and each
             camera's width must be a multiple of the image codec's tile (16 for the FLUX.2
             autoencoder), so that no latent token straddles two cameras.
-        text_encoder: ``qwen3`` or ``hashed``.
+        text_encoder: ``qwen3`` (the paper's), ``hashed`` (the laptop presets': a fixed random
+            vector per word) or ``wordllama`` (beyond the paper: WordLlama's pretrained sub-word
+            embeddings, which ship inside the ``wordllama`` package, ``[text]`` extra).
         text_encoder_path, text_encoder_subfolder, tokenizer_subfolder, text_layers: the Qwen3
             model and the hidden layers whose states are concatenated.
-        text_width: feature width of the ``hashed`` text encoder.
+        text_width: feature width of the ``hashed`` text encoder, or of the ``wordllama`` one
+            (64, 128 or 256: its nested widths).
         dtype: compute dtype. The frozen encoders are stored in it; the trainable weights stay in
             float32 (master weights, so that small AdamW updates are not rounded away) and every
             forward pass and sampling call runs under autocast to this dtype. The paper preset's
@@ -286,6 +290,11 @@ class PatchWAMConfig(PreTrainedConfig):
         if self.text_encoder == "hashed" and not self.text_width:
             raise ConfigError(
                 "The `hashed` text encoder needs `text_width` (for example `--policy.text_width=256`)."
+            )
+        if self.text_encoder == "wordllama" and self.text_width not in WORDLLAMA_WIDTHS:
+            raise ConfigError(
+                f"The `wordllama` text encoder is 256 wide and can be cut to {list(WORDLLAMA_WIDTHS)}; "
+                f"got `text_width`={self.text_width} (for example `--policy.text_width=256`)."
             )
         if self.n_action_steps > self.chunk_size:
             raise ConfigError(
