@@ -10,8 +10,11 @@ The calls are interleaved (one call of every configuration per round), so that t
 shared machine falls on all of them alike and the ratios between them hold.
 It counts the FLOPs of one chunk (``torch.utils.flop_counter``), measures the dense matmul rate of
 this machine (fp32 and bf16, the same thread count) in the same run, and reports each time as a
-multiple of its floor (FLOPs / rate). Levers measured on PatchWAM: bf16 autocast (AMX), and the
-bound on what caching can give, ``K (P + N) / (P + K N)`` for P prefix and N noisy tokens.
+multiple of its floor (FLOPs / rate). Levers measured on PatchWAM: bf16 autocast (AMX),
+``torch.compile`` (a model named with the suffix `` compiled``, e.g. ``"PatchWAM clean compiled"``:
+diffusers' regional compilation of the transformer's blocks, fixed shapes, compiled in the warm-up
+calls), and the bound on what caching can give, ``K (P + N) / (P + K N)`` for P prefix and N noisy
+tokens.
 Models are the `cpu-small` presets at 64x64 with 4-d state and actions (MetaWorld's); ACT and
 Diffusion Policy get the sizes a careful CPU user would pick for such images (the settings of
 ``benchmarks/policy_comparison.py``'s ``PEERS``; ResNet-18 from scratch, nothing pretrained can be
@@ -113,6 +116,15 @@ def chunk_call(policy, obs: dict):
     return call
 
 
+def compile_blocks(policy) -> None:
+    """diffusers' regional compilation (``compile_repeated_blocks``) of the policy's transformer, fixed
+    shapes. Every block's attention processor carries its own layer index, and every batch size and
+    model instance its own guards, so each gets its own graph: the recompile limit is raised to hold
+    them all."""
+    torch._dynamo.config.recompile_limit = 1024
+    policy.model.backbone.transformer.compile_repeated_blocks(dynamic=False)
+
+
 def timed_interleaved(calls: list, repeats: int) -> list[tuple[float, float]]:
     """(p50, p90) of each call, timed round-robin after two warm-up rounds."""
     times = [[] for _ in calls]
@@ -160,11 +172,12 @@ def main():
     rows, calls = [], []
     for name in args.models:
         for K in [0] if name == "ACT" else args.steps:
-            policy = build(name, max(K, 1))
+            policy = build(name.removesuffix(" compiled"), max(K, 1))
             params = sum(p.numel() for p in policy.parameters())
             for B in args.batches:
                 call = chunk_call(policy, observation(B))
-                for precision in args.precisions if name.startswith("PatchWAM") else ("float32",):
+                precisions = args.precisions if name.startswith("PatchWAM") else ("float32",)
+                for precision in precisions:
                     ctx = (
                         (lambda: torch.autocast("cpu", dtype=torch.bfloat16))
                         if precision == "bfloat16"
@@ -186,6 +199,8 @@ def main():
                         row["cache_bound"] = K * (P + N) / (P + K * N)
                     rows.append(row)
                     calls.append((call, ctx))
+            if name.endswith(" compiled"):  # after counting FLOPs (the counter does not see compiled code)
+                compile_blocks(policy)
     for row, (p50, p90) in zip(rows, timed_interleaved(calls, args.repeats)):
         floor = row["flops"] / rates[row["precision"]]
         row.update(p50_s=p50, p90_s=p90, floor_s=floor, over_floor=p50 / floor)

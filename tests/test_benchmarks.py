@@ -88,3 +88,19 @@ def test_the_latency_benchmark_counts_fewer_flops_for_the_cached_prefix(tmp_path
     noisy, clean = rows["PatchWAM", "float32"], rows["PatchWAM clean", "float32"]
     # the FLOP ratio is the token-count bound K (P + N) / (P + K N) up to the per-token-free parts
     assert noisy["flops"] / clean["flops"] == pytest.approx(clean["cache_bound"], rel=0.1)
+
+
+def test_the_training_throughput_benchmark_times_every_model_precision_and_batch(tmp_path, monkeypatch):
+    from benchmarks import train_throughput
+
+    argv = ["--batches", "1", "2", "--repeats", "1", "--output", str(tmp_path)]
+    run_main(train_throughput, argv, monkeypatch)
+    rows = json.loads((tmp_path / "results.json").read_text())["rows"]
+    assert {(r["model"], r["precision"], r["batch"]) for r in rows} == {
+        (m, p, b) for m in train_throughput.MODELS for p in ("float32", "bfloat16") for b in (1, 2)
+    }
+    for r in rows:
+        assert r["samples_per_s"] == pytest.approx(r["batch"] / r["p50_s"])
+    assert {
+        r["rate_over_fp32_first_batch"] for r in rows if (r["precision"], r["batch"]) == ("float32", 1)
+    } == {1.0}
