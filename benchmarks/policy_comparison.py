@@ -15,7 +15,8 @@ large ``--steps``, a checkpoint every ``SAVE_EVERY`` updates, stopped when the t
 last complete checkpoint is the model); and evaluates each with ``lerobot-eval`` on the same seeds
 (``--eval-seed``, +1, ...) for an episode length of the task's longest demonstration plus 50%
 (``evaluation_episode_length``). ``--eval-every-minutes`` also evaluates the checkpoint reached at
-every such mark, for a learning curve against wall clock.
+every such mark, for a learning curve against wall clock (on the first ``--curve-eval-episodes`` of
+those seeds: PatchWAM's evaluation costs several times ACT's).
 
 ``--multitask`` records all of MT10 into one dataset, trains one PatchWAM per seed and one ACT on
 it, evaluates each on every MT10 task, and evaluates PatchWAM a second time with every episode given
@@ -179,14 +180,17 @@ def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -
     return result
 
 
-def evaluated(ckpt: Path, out: Path, env: Namespace, args, extra: tuple[str, ...] = ()) -> dict:
-    """Success over ``--eval-episodes`` episodes and the time it took (read back when done)."""
+def evaluated(
+    ckpt: Path, out: Path, env: Namespace, args, episodes: int, extra: tuple[str, ...] = ()
+) -> dict:
+    """Success over ``episodes`` episodes and the time it took (read back when done, also when more
+    episodes were evaluated: an earlier run's settings are kept, not redone)."""
     summary = out / "summary.json"
-    if summary.exists() and (s := json.loads(summary.read_text()))["episodes"] == args.eval_episodes:
+    if summary.exists() and (s := json.loads(summary.read_text()))["episodes"] >= episodes:
         return s
     t = time.perf_counter()
-    rate = evaluate(ckpt, out, env, args.eval_episodes, extra, first_seed=args.eval_seed)
-    s = {"success": rate, "episodes": args.eval_episodes, "eval_s": time.perf_counter() - t}
+    rate = evaluate(ckpt, out, env, episodes, extra, first_seed=args.eval_seed)
+    s = {"success": rate, "episodes": episodes, "eval_s": time.perf_counter() - t}
     summary.write_text(json.dumps(s))
     return s
 
@@ -217,9 +221,12 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
             conditions["wrong"] = (f"--env.task_description_override={description(other)}",)
         for instruction, extra in conditions.items():
             curve = []
-            for c in training["checkpoints"]:
+            for k, c in enumerate(training["checkpoints"]):
                 label = f"eval_{task}_{instruction}_{c['step']}"
-                res = evaluated(Path(c["path"]) / "pretrained_model", run_dir / label, env, args, extra)
+                last = k == len(training["checkpoints"]) - 1
+                episodes = args.eval_episodes if last else args.curve_eval_episodes or args.eval_episodes
+                model_dir = Path(c["path"]) / "pretrained_model"
+                res = evaluated(model_dir, run_dir / label, env, args, episodes, extra)
                 curve.append({"minutes": c["elapsed_s"] / 60, "updates": c["step"], **res})
                 print(
                     f"{model} seed {seed} {task} ({instruction} instruction) update {c['step']}: "
@@ -274,6 +281,12 @@ def main(argv: list[str] | None = None):
     p.add_argument("--peer-seed", type=int, default=0, help="ACT's and Diffusion Policy's seed")
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--eval-seed", type=int, default=1000)
+    p.add_argument(
+        "--curve-eval-episodes",
+        type=int,
+        default=None,
+        help="episodes at the learning curve's earlier points (default: --eval-episodes); the same first seeds",
+    )
     p.add_argument("--peer-flags", nargs="*", default=[], help="MODEL:--key=value (patchwam, act, diffusion)")
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)

@@ -111,7 +111,14 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     fake = FakeCLIs()
     argv = ["--output", str(tmp_path), "--tasks", "reach-v3", "FetchReach", "--episodes", "1"]
     argv += ["--image-size", "32", "--budget-minutes", "0.5", "--eval-every-minutes", "0.2"]
-    argv += ["--eval-episodes", "4", "--peer-flags", "act:--policy.dim_model=64"]
+    argv += [
+        "--eval-episodes",
+        "4",
+        "--curve-eval-episodes",
+        "2",
+        "--peer-flags",
+        "act:--policy.dim_model=64",
+    ]
     run_comparison(argv, monkeypatch, fake)
     # 2 tasks x (PatchWAM seeds 0 and 1, ACT, Diffusion Policy), each for 30 s with marks at 12 and 24 s
     assert len(fake.trained) == 8 and {(b, m) for _, b, m in fake.trained} == {(30.0, (12.0, 24.0))}
@@ -125,6 +132,8 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     }
     # each checkpoint on the same seeds, for the task's longest demonstration plus 50%
     assert len(fake.evaluated) == 16 and {e["seed"] for e in fake.evaluated} == {"1000"}
+    # the earlier curve point on the first 2 of those episodes, the final checkpoint on all 4
+    assert sorted(e["eval.n_episodes"] for e in fake.evaluated) == ["2"] * 8 + ["4"] * 8
     for task, env_type in (("reach-v3", "patchwam_metaworld"), ("FetchReach", "patchwam_fetch")):
         longest = max(longest_demonstrations(tmp_path / "data" / task).values())
         mine = [e for e in fake.evaluated if e["env.task"] == task]
@@ -138,6 +147,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     )
     assert {r["train_s"] for r in rows} == {600.0}
     assert [c["minutes"] for c in rows[0]["curve"]] == [5.0, 10.0]
+    assert [c["episodes"] for c in rows[0]["curve"]] == [2, 4]
     pooled = result["pooled"]
     assert pooled["PatchWAM"]["success"] == 1.0 and pooled["PatchWAM"]["episodes"] == 16
     assert pooled["ACT"]["success"] == 0.5 and pooled["ACT"]["ci95"][0] < 0.5 < pooled["ACT"]["ci95"][1]
