@@ -7,8 +7,8 @@
 
 For every task of ``--tasks`` (default: two easy, two medium and two hard MetaWorld tasks after
 LeRobot's difficulty groups, and Fetch pick-and-place) it records the scripted expert's
-demonstrations once (``--episodes``, 64x64, action noise 0.1) and fits PatchWAM's PCA frame codec to
-them; trains PatchWAM (``configs/demo_drawer_open.json``'s policy, one run per ``--seeds``), ACT and
+demonstrations once (``--episodes``, ``--image-size``, action noise 0.1) and fits PatchWAM's PCA
+frame codec to them (``--patch-size``); trains PatchWAM (``configs/demo_drawer_open.json``'s policy, one run per ``--seeds``), ACT and
 Diffusion Policy (one seed; settings in ``PEERS``, overridable with ``--peer-flags``) with
 ``lerobot-train``, each for ``--budget-minutes`` of wall clock on one core (``wall_clock.py``: a
 large ``--steps``, a checkpoint every ``SAVE_EVERY`` updates, stopped when the time is spent; the
@@ -130,6 +130,7 @@ def train_command(model: str, data: Path, codec: Path, run_dir: Path, seed: int,
     flags: dict[str, str] = {}
     if model == "PatchWAM":
         flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
+        flags |= {"policy.image_size": f"[{args.image_size},{args.image_size}]"}
         policy_type = "patchwam"
     else:
         policy_type, fields = PEERS[model]
@@ -272,7 +273,10 @@ def main(argv: list[str] | None = None):
     p.add_argument("--multitask", action="store_true", help="one model on MT10, evaluated per task")
     p.add_argument("--models", nargs="+", default=None, choices=MODELS)
     p.add_argument("--episodes", type=int, default=50, help="expert demonstrations per task")
-    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--image-size", type=int, default=64, help="recorded (and evaluated) frames, square")
+    p.add_argument(
+        "--patch-size", type=int, default=8, help="PatchWAM's PCA frame codec: pixels per token side"
+    )
     p.add_argument("--action-noise", type=float, default=0.1)
     p.add_argument("--budget-minutes", type=float, default=17.0, help="wall clock per training")
     p.add_argument("--eval-every-minutes", type=float, default=None, help="learning-curve spacing")
@@ -301,7 +305,7 @@ def main(argv: list[str] | None = None):
         if not data.exists():
             record(tasks, data, args.episodes, args.image_size, action_noise=args.action_noise)
         if not codec.exists():
-            fit_codec(data, codec)
+            fit_codec(data, codec, patch_size=args.patch_size)
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else [args.peer_seed]:
                 run_dir = out / "runs" / name / f"{model.replace(' ', '_')}_seed{seed}"

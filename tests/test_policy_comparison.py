@@ -103,7 +103,9 @@ class FakeCLIs:
 def run_comparison(argv, monkeypatch, fake):
     monkeypatch.setattr(policy_comparison, "train_for", fake.train_for)
     monkeypatch.setattr(compare_controls, "run", fake.eval)
-    monkeypatch.setattr(policy_comparison, "fit_codec", lambda data, codec: codec.mkdir(parents=True))
+    monkeypatch.setattr(
+        policy_comparison, "fit_codec", lambda data, codec, patch_size: codec.mkdir(parents=True)
+    )
     policy_comparison.main(argv)
 
 
@@ -126,6 +128,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     assert "--policy.dim_model=64" in act and "--policy.dim_model=256" not in act  # overridden
     assert "--policy.pretrained_backbone_weights=null" in act and "--policy.n_action_steps=20" in act
     patchwam = [a for a, _, _ in fake.trained if any(x.startswith("--config_path=") for x in a)]
+    assert all("--policy.image_size=[32,32]" in a for a in patchwam)  # the recorded frames' size
     assert len(patchwam) == 4 and {x for a in patchwam for x in a if x.startswith("--seed=")} == {
         "--seed=0",
         "--seed=1",
