@@ -184,6 +184,13 @@ class PatchWAMConfig(PreTrainedConfig):
             comparison keeps 1 in 20; 1 keeps all). LeRobot's ``lerobot-train`` has no sampler
             stride, so a stride above 1 needs ``patchwam-train`` (``lerobot-train`` with a strided
             sampler) and is refused under plain ``lerobot-train``. Evaluation ignores it.
+        compile_sampler: compile the backbone's blocks with ``torch.compile`` at the first sampling
+            call (diffusers' regional compilation, ``compile_repeated_blocks``, fixed shapes), for
+            faster chunks (beyond the paper; an inference option: ``lerobot-eval
+            --policy.compile_sampler=true``). At ``cpu-small`` on a CPU it made a K = 10 chunk
+            1.09-1.22x faster after a first call that compiles for about a minute (each batch size
+            compiles once more). The blocks stay compiled: a policy that samples during training (an
+            in-training evaluation) trains through them as well, with the same loss.
     """
 
     preset: str = "paper"
@@ -232,6 +239,7 @@ class PatchWAMConfig(PreTrainedConfig):
     augmentation: str | None = None
     gradient_checkpointing: bool = False
     window_stride: int = 1
+    compile_sampler: bool = False
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {

@@ -9,6 +9,7 @@ the frozen encoders and turns action tokens back into a chunk of normalised acti
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
 from collections import deque
 from pathlib import Path
@@ -321,6 +322,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
         self.model = self.model_class(
             config, transformer, layout, config.robot_state_feature.shape[0], action_dim
         )
+        self._blocks_compiled = False
         self.reset()
 
     @classmethod
@@ -461,10 +463,24 @@ class PatchWAMPolicy(PreTrainedPolicy):
         flags = [batch[f"{k}_is_pad"][:, -1] for k in self.config.camera_keys if f"{k}_is_pad" in batch]
         return torch.stack(flags).any(dim=0) if flags else None
 
+    def compiled_sampling(self):
+        """``compile_sampler``: the backbone's blocks compiled in place (once), and a recompile limit
+        that holds a graph per block for the sampling call (every block's attention processor has its
+        own layer index, which the compiled code is specialised on)."""
+        if not self.config.compile_sampler:
+            return contextlib.nullcontext()
+        transformer = self.model.backbone.transformer
+        if not self._blocks_compiled:
+            transformer.compile_repeated_blocks(dynamic=False)
+            self._blocks_compiled = True
+        blocks = len(transformer.transformer_blocks) + len(transformer.single_transformer_blocks)
+        limit = max(torch._dynamo.config.recompile_limit, 8 * blocks)
+        return torch._dynamo.config.patch(recompile_limit=limit)
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
         """(B, H, A) normalised actions; the predicted future-frame tokens go to ``last_future_tokens``."""
-        with self.compute_precision():
+        with self.compute_precision(), self.compiled_sampling():
             text_block, mask, x_ref, current = self._prefix(batch)
             actions, future = self.model.sample(
                 text_block, mask, x_ref, self.config.num_inference_steps, noise
