@@ -41,6 +41,7 @@ import lerobot_patchwam  # noqa: F401  (registers the policy types)
 from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
 
+from .common import chunk_call
 from .policy_comparison import PEERS
 
 IMAGE, STATE, ACT_DIM = 64, 4, 4
@@ -103,17 +104,6 @@ def build(name: str, K: int):
         input_features=INPUTS, output_features=OUTPUTS, device="cpu", **fields
     )
     return get_policy_class(kind)(cfg).eval()
-
-
-def chunk_call(policy, obs: dict):
-    """One chunk: an empty queue, then ``select_action`` (what a rollout calls every few steps)."""
-
-    def call():
-        policy.reset()
-        with torch.no_grad():
-            policy.select_action(dict(obs))
-
-    return call
 
 
 def compile_blocks(policy) -> None:

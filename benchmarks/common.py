@@ -23,6 +23,18 @@ def median_time(fn: Callable[[], object], repeats: int, warmup: int = 2) -> floa
     return statistics.median(times)
 
 
+def chunk_call(policy, obs: dict) -> Callable[[], None]:
+    """One chunk: an empty queue, then ``select_action`` (what a rollout calls every few steps)."""
+    import torch
+
+    def call():
+        policy.reset()
+        with torch.no_grad():
+            policy.select_action(dict(obs))
+
+    return call
+
+
 def mean_ci(values: list[float]) -> tuple[float, float]:
     """Mean and the half-width of its 95% t-interval over seeds."""
     m = statistics.fmean(values)

@@ -24,7 +24,8 @@ the next MT10 task's instruction (``--env.task_description_override``): how much
 the instruction. ACT takes no instruction, so it has no such row.
 
 It writes ``results.json`` and ``results.md`` (success with 95% Wilson intervals per run and pooled
-over tasks and seeds, updates, training and evaluation time, saved parameters) and, with
+over tasks and seeds, updates, training and evaluation time, saved parameters, and the final
+checkpoint's chunk latency at batch 1, measured in this process on one thread) and, with
 ``--eval-every-minutes``, ``learning_curves.png``. Resumable: recorded data, fitted codecs,
 finished trainings and evaluated blocks of 10 episodes are reused; a training that was stopped
 before its budget was spent is started again from scratch (a wall-clock budget cannot be resumed).
@@ -49,7 +50,7 @@ from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
 from lerobot_patchwam.sim.tasks import FETCH_TASKS, MT10_TASKS
 
-from .common import save_figure, success_axes, wilson_interval
+from .common import chunk_call, median_time, save_figure, success_axes, wilson_interval
 from .compare_controls import evaluate
 from .wall_clock import train_for
 
@@ -181,6 +182,32 @@ def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -
     return result
 
 
+def chunk_latency(ckpt: Path, repeats: int = 5) -> float:
+    """Median seconds of one chunk of a checkpoint at batch 1 (an empty queue, then ``select_action``),
+    on a random observation of its input shapes, in this process (one thread under the benchmark's
+    ``OMP_NUM_THREADS=1``)."""
+    import torch
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class
+
+    cfg = PreTrainedConfig.from_pretrained(ckpt)
+    policy = get_policy_class(cfg.type).from_pretrained(ckpt).eval()
+    obs = {k: torch.rand(1, *f.shape) for k, f in cfg.input_features.items()}
+    obs["task"] = ["Pick up the object"]
+    return median_time(chunk_call(policy, obs), repeats, warmup=1)
+
+
+def finish(run_dir: Path, rows: list[dict]) -> None:
+    """Writes a run's ``rows.json``: its result rows with the final checkpoint's ``chunk_s`` (measured
+    once, kept in ``latency.json``)."""
+    done = run_dir / "latency.json"
+    if not done.exists():
+        final = json.loads((run_dir / "training.json").read_text())["checkpoints"][-1]["path"]
+        done.write_text(json.dumps({"chunk_s": chunk_latency(Path(final) / "pretrained_model")}))
+    rows = [r | json.loads(done.read_text()) for r in rows]
+    (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
+
+
 def evaluated(
     ckpt: Path, out: Path, env: Namespace, args, episodes: int, extra: tuple[str, ...] = ()
 ) -> dict:
@@ -292,12 +319,21 @@ def main(argv: list[str] | None = None):
         help="episodes at the learning curve's earlier points (default: --eval-episodes); the same first seeds",
     )
     p.add_argument("--peer-flags", nargs="*", default=[], help="MODEL:--key=value (patchwam, act, diffusion)")
+    p.add_argument(
+        "--report-only", action="store_true", help="write the tables of the finished runs, run nothing"
+    )
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)
     args.models = args.models or (["PatchWAM", "ACT"] if args.multitask else list(MODELS))
     default_out = "outputs/policy_comparison" + ("_mt10" if args.multitask else "")
     out = (args.output or Path(default_out)).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:  # the tables of the finished runs (latencies measured where missing)
+        for f in (out / "runs").glob("*/*/rows.json"):
+            finish(f.parent, json.loads(f.read_text()))
+        write_results(out, finished_rows(out), args)
+        print((out / "results.md").read_text())
+        return
     # one dataset (and codec) per task, or one of all MT10 for --multitask
     groups = [("mt10", list(MT10_TASKS))] if args.multitask else [(t, [t]) for t in args.tasks]
     for name, tasks in groups:
@@ -309,8 +345,7 @@ def main(argv: list[str] | None = None):
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else [args.peer_seed]:
                 run_dir = out / "runs" / name / f"{model.replace(' ', '_')}_seed{seed}"
-                rows = run_model(model, seed, data, codec, run_dir, tasks, args.multitask, args)
-                (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
+                finish(run_dir, run_model(model, seed, data, codec, run_dir, tasks, args.multitask, args))
                 write_results(out, finished_rows(out), args)
     print((out / "results.md").read_text())
 
@@ -350,13 +385,14 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         f"{args.budget_minutes} min of wall clock per training on one core, batch {args.batch_size}; "
         f"{args.eval_episodes} evaluation episodes per task from seed {args.eval_seed}; 95% Wilson intervals",
         "",
-        "| task | difficulty | model | seed | instruction | success | updates | train (min) | eval (min) | saved params |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| task | difficulty | model | seed | instruction | success | updates | train (min) | eval (min) | saved params | chunk (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        chunk = f"{r['chunk_s']:.3f}" if "chunk_s" in r else ""
         lines.append(
             f"| {r['task']} | {r['difficulty']} | {r['model']} | {r['seed']} | {r['instruction']} | {pct(r)} | "
-            f"{r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} |"
+            f"{r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} | {chunk} |"
         )
     lines += [
         "",

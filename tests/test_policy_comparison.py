@@ -103,6 +103,7 @@ class FakeCLIs:
 def run_comparison(argv, monkeypatch, fake):
     monkeypatch.setattr(policy_comparison, "train_for", fake.train_for)
     monkeypatch.setattr(compare_controls, "run", fake.eval)
+    monkeypatch.setattr(policy_comparison, "chunk_latency", lambda ckpt: 0.25)
     monkeypatch.setattr(
         policy_comparison, "fit_codec", lambda data, codec, patch_size: codec.mkdir(parents=True)
     )
@@ -148,7 +149,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     assert (
         len(rows) == 8 and {r["updates"] for r in rows} == {200} and {r["parameters"] for r in rows} == {17}
     )
-    assert {r["train_s"] for r in rows} == {600.0}
+    assert {r["train_s"] for r in rows} == {600.0} and {r["chunk_s"] for r in rows} == {0.25}
     assert [c["minutes"] for c in rows[0]["curve"]] == [5.0, 10.0]
     assert [c["episodes"] for c in rows[0]["curve"]] == [2, 4]
     pooled = result["pooled"]
@@ -165,6 +166,17 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     argv.remove("reach-v3")
     run_comparison(argv, monkeypatch, fake)
     assert fake.trained == [] and json.loads((tmp_path / "results.json").read_text())["rows"] == rows
+    # --report-only: the tables again, a latency measured where a run has none, nothing trained
+    assert (tmp_path / "results.md").read_text().count("| 0.250 |") == 8
+    (tmp_path / "runs" / "reach-v3" / "ACT_seed0" / "latency.json").unlink()
+    monkeypatch.setattr(policy_comparison, "chunk_latency", lambda ckpt: 0.5)
+    policy_comparison.main([*argv, "--report-only"])
+    assert fake.trained == [] and fake.evaluated == []
+    assert (
+        "| reach-v3 | easy | ACT | 0 | own | 50% (15-85) | 200 | 10.0 |"
+        in (tmp_path / "results.md").read_text()
+    )
+    assert (tmp_path / "results.md").read_text().count("| 0.250 |") == 7
 
 
 def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong_instruction(
@@ -195,3 +207,8 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
     assert len(rows) == 9
     md = (tmp_path / "results.md").read_text()
     assert "| drawer-open-v3 | 0 | 100% (34-100) | 0% (0-66) | -100 |" in md
+
+
+def test_the_chunk_latency_of_a_saved_checkpoint_is_measured_on_its_own_input_shapes():
+    fixture = Path(__file__).parent / "fixtures" / "patchwam_tiny_7576c00"
+    assert 0 < policy_comparison.chunk_latency(fixture, repeats=2) < 30
