@@ -2,24 +2,37 @@
 
 import pytest
 import torch
-from helpers import observation, tiny_policy, training_batch
+from helpers import observation, policy_features, tiny_policy, training_batch
+
+from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
+from lerobot_patchwam.patchwam_dual.modeling_patchwam_dual import PatchWAMDualPolicy
+
+
+def tiny_dual(**overrides):
+    i, o = policy_features()
+    cfg = PatchWAMDualConfig(preset="tiny", input_features=i, output_features=o, device="cpu", **overrides)
+    torch.manual_seed(0)
+    return PatchWAMDualPolicy(cfg)
 
 
 @pytest.mark.slow  # compiling takes a minute or two on a CPU
-@pytest.mark.parametrize("mode", ["noisy", "clean"])
-def test_compiled_sampling_gives_the_same_chunk_and_training_after_it_the_same_loss(mode):
-    eager = tiny_policy(prefix_conditioning=mode)
-    compiled = tiny_policy(prefix_conditioning=mode, compile_sampler=True)  # the same weights
+@pytest.mark.parametrize(
+    "make",
+    [tiny_policy, lambda **kw: tiny_policy(prefix_conditioning="clean", **kw), tiny_dual],
+    ids=["noisy", "clean", "dual"],
+)
+def test_compiled_sampling_gives_the_same_chunk_and_training_after_it_the_same_loss(make):
+    eager, compiled = make(), make(compile_sampler=True)  # the same weights
     eager.eval(), compiled.eval()
     obs = observation()
-    x_ref = eager.image_codec.encode(obs["observation.images.top"])
-    noise = torch.randn(2, x_ref.shape[1] + eager.config.chunk_size, x_ref.shape[2])
-    want = eager.predict_action_chunk(dict(obs), noise=noise.clone())
-    got = compiled.predict_action_chunk(dict(obs), noise=noise.clone())
+    chunks = []
+    for policy in (eager, compiled):
+        torch.manual_seed(1)  # the same initial noise
+        chunks.append(policy.predict_action_chunk(dict(obs)))
     blocks = compiled.model.backbone.transformer.single_transformer_blocks
     assert all(b._compiled_call_impl is not None for b in blocks)  # it really runs compiled code
     assert eager.model.backbone.transformer.single_transformer_blocks[0]._compiled_call_impl is None
-    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(chunks[1], chunks[0], rtol=1e-4, atol=1e-5)
     # an in-training evaluation leaves the blocks compiled: training goes on through them unchanged
     eager.train(), compiled.train()
     losses = []
