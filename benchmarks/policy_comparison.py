@@ -354,7 +354,7 @@ def finished_rows(out: Path) -> list[dict]:
     """The rows of every evaluated run under ``out`` (also those of another process running other
     tasks into the same folder), in the order of ``TASKS``/MT10, ``MODELS`` and seed."""
     rows = [r for f in (out / "runs").glob("*/*/rows.json") for r in json.loads(f.read_text())]
-    order = {t: i for i, t in enumerate((*TASKS, *MT10_TASKS))}
+    order = {t: i for i, t in enumerate(dict.fromkeys((*TASKS, *MT10_TASKS)))}
     return sorted(
         rows,
         key=lambda r: (order.get(r["task"], len(order)), r["task"], MODELS.index(r["model"]), r["seed"]),
@@ -363,9 +363,18 @@ def finished_rows(out: Path) -> list[dict]:
 
 def write_results(out: Path, rows: list[dict], args) -> None:
     models = {}
-    for model in dict.fromkeys(r["model"] for r in rows):
+    names = list(dict.fromkeys(r["model"] for r in rows))
+    # pooled over the tasks every model has finished, so that the pools compare like with like
+    common = (
+        set.intersection(*({r["task"] for r in rows if r["model"] == m} for m in names)) if rows else set()
+    )
+    for model in names:
         for instruction in ("own", "wrong"):
-            mine = [r for r in rows if r["model"] == model and r["instruction"] == instruction]
+            mine = [
+                r
+                for r in rows
+                if r["model"] == model and r["instruction"] == instruction and r["task"] in common
+            ]
             if mine:
                 models[f"{model}, {instruction} instruction" if args.multitask else model] = pooled(mine) | {
                     "mean_updates": sum(r["updates"] for r in mine) / len(mine),
@@ -396,7 +405,7 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         )
     lines += [
         "",
-        "Pooled over tasks and seeds (every episode once):",
+        f"Pooled over seeds and the tasks every model has finished ({', '.join(sorted(common))}; every episode once):",
         "",
         "| model | success | episodes | mean updates | saved params |",
         "|---|---|---|---|---|",

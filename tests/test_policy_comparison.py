@@ -177,6 +177,11 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
         in (tmp_path / "results.md").read_text()
     )
     assert (tmp_path / "results.md").read_text().count("| 0.250 |") == 7
+    # a model that has not finished a task yet: the pools are over the tasks all models finished
+    (tmp_path / "runs" / "FetchReach" / "ACT_seed0" / "rows.json").unlink()
+    policy_comparison.main([*argv, "--report-only"])
+    pooled = json.loads((tmp_path / "results.json").read_text())["pooled"]
+    assert pooled["ACT"]["episodes"] == 4 and pooled["PatchWAM"]["episodes"] == 8  # reach-v3 only
 
 
 def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong_instruction(
