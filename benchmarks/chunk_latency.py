@@ -12,8 +12,8 @@ It counts the FLOPs of one chunk (``torch.utils.flop_counter``), measures the de
 this machine (fp32 and bf16, the same thread count) in the same run, and reports each time as a
 multiple of its floor (FLOPs / rate). Levers measured on PatchWAM: bf16 autocast (AMX),
 ``torch.compile`` (a model named with the suffix `` compiled``, e.g. ``"PatchWAM clean compiled"``:
-diffusers' regional compilation of the transformer's blocks, fixed shapes, compiled in the warm-up
-calls), and the bound on what caching can give, ``K (P + N) / (P + K N)`` for P prefix and N noisy
+``--policy.compile_sampler``, diffusers' regional compilation of the transformer's blocks, fixed
+shapes, compiled in the warm-up calls), and the bound on what caching can give, ``K (P + N) / (P + K N)`` for P prefix and N noisy
 tokens.
 Models are the `cpu-small` presets at 64x64 with 4-d state and actions (MetaWorld's); ACT and
 Diffusion Policy get the sizes a careful CPU user would pick for such images (the settings of
@@ -81,7 +81,8 @@ def observation(batch: int) -> dict:
     }
 
 
-def build(name: str, K: int):
+def build(name: str, K: int, **overrides):
+    """A model of ``--models`` in eval mode; ``overrides`` are PatchWAM config fields (e.g. ``dtype``)."""
     torch.manual_seed(0)
     if name.startswith("PatchWAM") or name == "dual expert":
         cls = PatchWAMDualConfig if name == "dual expert" else PatchWAMConfig
@@ -93,6 +94,7 @@ def build(name: str, K: int):
             device="cpu",
             num_inference_steps=K,
             **mode,
+            **overrides,
         )
         return get_policy_class(cfg.type)(cfg).eval()
     from lerobot.configs.policies import PreTrainedConfig
@@ -104,15 +106,6 @@ def build(name: str, K: int):
         input_features=INPUTS, output_features=OUTPUTS, device="cpu", **fields
     )
     return get_policy_class(kind)(cfg).eval()
-
-
-def compile_blocks(policy) -> None:
-    """diffusers' regional compilation (``compile_repeated_blocks``) of the policy's transformer, fixed
-    shapes. Every block's attention processor carries its own layer index, and every batch size and
-    model instance its own guards, so each gets its own graph: the recompile limit is raised to hold
-    them all."""
-    torch._dynamo.config.recompile_limit = 1024
-    policy.model.backbone.transformer.compile_repeated_blocks(dynamic=False)
 
 
 def timed_interleaved(calls: list, repeats: int) -> list[tuple[float, float]]:
@@ -189,8 +182,9 @@ def main():
                         row["cache_bound"] = K * (P + N) / (P + K * N)
                     rows.append(row)
                     calls.append((call, ctx))
-            if name.endswith(" compiled"):  # after counting FLOPs (the counter does not see compiled code)
-                compile_blocks(policy)
+            # `--policy.compile_sampler`, switched on after counting FLOPs (the counter does not see
+            # compiled code): the blocks compile at the next chunk, a warm-up call
+            policy.config.compile_sampler = name.endswith(" compiled")
     for row, (p50, p90) in zip(rows, timed_interleaved(calls, args.repeats)):
         floor = row["flops"] / rates[row["precision"]]
         row.update(p50_s=p50, p90_s=p90, floor_s=floor, over_floor=p50 / floor)

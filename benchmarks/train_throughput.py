@@ -24,30 +24,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.configs.policies import PreTrainedConfig
-from lerobot.policies.factory import get_policy_class
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
-import lerobot_patchwam  # noqa: F401  (registers the policy types)
-from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
-
-from .chunk_latency import ACT_DIM, IMAGE, INPUTS, OUTPUTS, STATE, peer_fields
+from . import chunk_latency
+from .chunk_latency import ACT_DIM, IMAGE, STATE
 
 MODELS = ("PatchWAM", "ACT", "Diffusion Policy")
 
 
 def build(name: str, precision: str):
-    torch.manual_seed(0)
-    if name == "PatchWAM":
-        cfg = PatchWAMConfig(
-            preset="cpu-small", input_features=INPUTS, output_features=OUTPUTS, device="cpu", dtype=precision
-        )
-        return get_policy_class(cfg.type)(cfg).train(), contextlib.nullcontext
-    kind, fields = peer_fields(name)
-    cfg = PreTrainedConfig.get_choice_class(kind)(
-        input_features=INPUTS, output_features=OUTPUTS, device="cpu", **fields
-    )
-    policy = get_policy_class(kind)(cfg).train()
+    """The model in training mode and the autocast its forward runs under."""
+    if name == "PatchWAM":  # its own autocast, from its dtype
+        return chunk_latency.build(name, K=10, dtype=precision).train(), contextlib.nullcontext
+    policy = chunk_latency.build(name, K=10).train()  # K: inference only
     if precision == "bfloat16":
         return policy, lambda: torch.autocast("cpu", dtype=torch.bfloat16)
     return policy, contextlib.nullcontext
