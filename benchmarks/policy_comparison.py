@@ -398,10 +398,9 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        chunk = f"{r['chunk_s']:.3f}" if "chunk_s" in r else ""
         lines.append(
             f"| {r['task']} | {r['difficulty']} | {r['model']} | {r['seed']} | {r['instruction']} | {pct(r)} | "
-            f"{r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} | {chunk} |"
+            f"{r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} | {r['chunk_s']:.3f} |"
         )
     lines += [
         "",
