@@ -97,7 +97,7 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
     for name in names:
         policy_type, fields = MODEL_FIELDS[name]
         cfg = PreTrainedConfig.get_choice_class(policy_type)(
-            preset=preset, device="cpu", n_action_steps=8, **fields
+            preset=preset, device="cpu", n_action_steps=8, push_to_hub=False, **fields
         )
         torch.manual_seed(0)
         policy = make_policy(cfg, ds_meta=meta)
