@@ -24,7 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.commands.runner import run_logged as run
@@ -104,17 +104,12 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
         pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
         ds = open_dataset(data, policy_config=cfg)
         items = [ds[i] for i in range(8)]
-        keys = (OBS_IMAGE, OBS_STATE, ACTION, "action_is_pad")
+        observed = (*cfg.image_features, OBS_STATE)
+        keys = (*observed, ACTION, "action_is_pad")
         batch = pre(
             {**{k: torch.stack([it[k] for it in items]) for k in keys}, "task": [it["task"] for it in items]}
         )
-        obs = pre(
-            {
-                OBS_IMAGE: items[0][OBS_IMAGE][:1],
-                OBS_STATE: items[0][OBS_STATE][:1],
-                "task": [items[0]["task"]],
-            }
-        )
+        obs = pre({**{k: items[0][k][:1] for k in observed}, "task": [items[0]["task"]]})
 
         def step():
             policy.train()

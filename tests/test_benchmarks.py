@@ -104,3 +104,18 @@ def test_the_training_throughput_benchmark_times_every_model_precision_and_batch
     assert {
         r["rate_over_fp32_first_batch"] for r in rows if (r["precision"], r["batch"]) == ("float32", 1)
     } == {1.0}
+
+
+def test_the_matched_comparison_times_every_model_built_from_the_dataset(tmp_path):
+    from helpers import make_dataset
+
+    data = make_dataset(tmp_path / "data", episodes=2, length=24, action_dim=4, state_dim=4)
+    timing = compare_controls.time_models(
+        ["PatchWAM", "PatchWAM clean", "dual expert"], data, "tiny", repeats=1
+    )
+    for res in timing.values():
+        assert res["trainable_parameters"] > 0 and res["train_step_s"] > 0
+        assert res["chunk_K20_s"] > 0 and res["chunk_K10_s"] > 0
+    assert timing["dual expert"]["chunk_K10_over_dual"] == 1.0
+    # the dual expert adds an action transformer: more trainable parameters than PatchWAM's codec
+    assert timing["dual expert"]["trainable_parameters"] > timing["PatchWAM"]["trainable_parameters"]
