@@ -13,7 +13,9 @@ this machine (fp32 and bf16, the same thread count) in the same run, and reports
 multiple of its floor (FLOPs / rate). Levers measured on PatchWAM: bf16 autocast (AMX),
 ``torch.compile`` (a model named with the suffix `` compiled``, e.g. ``"PatchWAM clean compiled"``:
 ``--policy.compile_sampler``, diffusers' regional compilation of the transformer's blocks, fixed
-shapes, compiled in the warm-up calls), and the bound on what caching can give, ``K (P + N) / (P + K N)`` for P prefix and N noisy
+shapes, compiled in the warm-up calls), flex attention (`` flex`` before it, e.g. ``"PatchWAM flex
+compiled"``: diffusers' ``set_attention_backend("flex")``, which turns the boolean layout mask into
+flex attention's block mask at each call; without compiling, flex attention runs unfused), and the bound on what caching can give, ``K (P + N) / (P + K N)`` for P prefix and N noisy
 tokens.
 Models are the `cpu-small` presets at 64x64 with 4-d state and actions (MetaWorld's); ACT and
 Diffusion Policy get the sizes a careful CPU user would pick for such images (the settings of
@@ -155,7 +157,7 @@ def main():
     rows, calls = [], []
     for name in args.models:
         for K in [0] if name == "ACT" else args.steps:
-            policy = build(name.removesuffix(" compiled"), max(K, 1))
+            policy = build(name.replace(" flex", "").removesuffix(" compiled"), max(K, 1))
             params = sum(p.numel() for p in policy.parameters())
             for B in args.batches:
                 call = chunk_call(policy, observation(B))
@@ -185,6 +187,8 @@ def main():
             # `--policy.compile_sampler`, switched on after counting FLOPs (the counter does not see
             # compiled code): the blocks compile at the next chunk, a warm-up call
             policy.config.compile_sampler = name.endswith(" compiled")
+            if " flex" in name:  # flex attention for every block, the same way, after counting FLOPs
+                policy.model.backbone.transformer.set_attention_backend("flex")
     for row, (p50, p90) in zip(rows, timed_interleaved(calls, args.repeats)):
         floor = row["flops"] / rates[row["precision"]]
         row.update(p50_s=p50, p90_s=p90, floor_s=floor, over_floor=p50 / floor)
