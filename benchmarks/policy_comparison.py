@@ -39,6 +39,7 @@ import argparse
 import json
 import math
 import shutil
+import statistics
 import time
 from argparse import Namespace
 from pathlib import Path
@@ -51,7 +52,7 @@ from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demon
 from lerobot_patchwam.sim.tasks import FETCH_TASKS, MT10_TASKS
 
 from .common import chunk_call, median_time, save_figure, success_axes, wilson_interval
-from .compare_controls import evaluate
+from .compare_controls import EVAL_BLOCK, evaluate
 from .wall_clock import train_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -197,14 +198,29 @@ def chunk_latency(ckpt: Path, repeats: int = 5) -> float:
     return median_time(chunk_call(policy, obs), repeats, warmup=1)
 
 
+def median_max_reward(eval_dir: Path, episodes: int) -> float | None:
+    """The median over the first ``episodes`` episodes of each one's highest reward, from the
+    ``eval_info.json`` of ``lerobot-eval`` in each block: how far a policy gets where it does not
+    succeed (MetaWorld's shaped reward reaches 10 at success and, in its pick-and-place tasks, passes 1
+    once the object is grasped)."""
+    rewards = []
+    for k in range(math.ceil(episodes / EVAL_BLOCK)):
+        info = json.loads((eval_dir / f"block{k}" / "eval_info.json").read_text())
+        rewards += [r for t in info.get("per_task", []) for r in t["metrics"]["max_rewards"]]
+    return statistics.median(rewards[:episodes]) if rewards else None
+
+
 def finish(run_dir: Path, rows: list[dict]) -> None:
     """Writes a run's ``rows.json``: its result rows with the final checkpoint's ``chunk_s`` (measured
-    once, kept in ``latency.json``)."""
+    once, kept in ``latency.json``) and median max reward."""
     done = run_dir / "latency.json"
     if not done.exists():
         final = json.loads((run_dir / "training.json").read_text())["checkpoints"][-1]["path"]
         done.write_text(json.dumps({"chunk_s": chunk_latency(Path(final) / "pretrained_model")}))
     rows = [r | json.loads(done.read_text()) for r in rows]
+    for r in rows:
+        final_eval = run_dir / f"eval_{r['task']}_{r['instruction']}_{r['curve'][-1]['updates']}"
+        r.setdefault("max_reward", median_max_reward(final_eval, r["episodes"]))
     (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
 
 
@@ -394,13 +410,14 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         f"{args.budget_minutes} min of wall clock per training on one core, batch {args.batch_size}; "
         f"{args.eval_episodes} evaluation episodes per task from seed {args.eval_seed}; 95% Wilson intervals",
         "",
-        "| task | difficulty | model | seed | instruction | success | updates | train (min) | eval (min) | saved params | chunk (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | difficulty | model | seed | instruction | success | median max reward | updates | train (min) | eval (min) | saved params | chunk (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        reward = "-" if r.get("max_reward") is None else f"{r['max_reward']:.2f}"
         lines.append(
             f"| {r['task']} | {r['difficulty']} | {r['model']} | {r['seed']} | {r['instruction']} | {pct(r)} | "
-            f"{r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} | {r['chunk_s']:.3f} |"
+            f"{reward} | {r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} | {r['chunk_s']:.3f} |"
         )
     lines += [
         "",

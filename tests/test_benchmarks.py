@@ -119,3 +119,32 @@ def test_the_matched_comparison_times_every_model_built_from_the_dataset(tmp_pat
     assert timing["dual expert"]["chunk_K10_over_dual"] == 1.0
     # the dual expert adds an action transformer: more trainable parameters than PatchWAM's codec
     assert timing["dual expert"]["trainable_parameters"] > timing["PatchWAM"]["trainable_parameters"]
+
+
+def test_rollout_frames_puts_evenly_spaced_frames_of_each_video_in_one_row(tmp_path):
+    import av
+    import numpy as np
+    from PIL import Image
+
+    from benchmarks import rollout_frames
+
+    def write(path, n):  # frame i is filled with the value 10 i
+        with av.open(str(path), "w") as out:
+            stream = out.add_stream("libx264", rate=10)
+            stream.width = stream.height = 16
+            stream.pix_fmt = "yuv420p"
+            for i in range(n):
+                frame = av.VideoFrame.from_ndarray(np.full((16, 16, 3), 10 * i, np.uint8), format="rgb24")
+                out.mux(stream.encode(frame))
+            out.mux(stream.encode())
+
+    write(tmp_path / "a.mp4", 21), write(tmp_path / "b.mp4", 11)
+    png = tmp_path / "grid.png"
+    rollout_frames.main(
+        [str(tmp_path / "a.mp4"), str(tmp_path / "b.mp4"), "--output", str(png), "--frames", "3"]
+    )
+    grid = np.asarray(Image.open(png)).astype(int)
+    assert grid.shape == (2 * 2 * 16, 2 * 3 * 16, 3)
+    # video a: frames 0, 10, 20 (values 0, 100, 200); the codec is lossy, so to within a few levels
+    centres = [grid[16, 32 * k + 16].mean() for k in range(3)]
+    assert centres == pytest.approx([0, 100, 200], abs=8)

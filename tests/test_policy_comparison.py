@@ -97,7 +97,13 @@ class FakeCLIs:
         pc = (0.0 if told_other else 100.0) if patchwam else 50.0
         out = Path(flags["output_dir"])
         out.mkdir(parents=True)
-        (out / "eval_info.json").write_text(json.dumps({"overall": {"pc_success": pc, "n_episodes": n}}))
+        # lerobot-eval's layout; each episode's max reward: its seed's offset in the block
+        rewards = [float(i) for i in range(n)]
+        info = {
+            "per_task": [{"metrics": {"max_rewards": rewards}}],
+            "overall": {"pc_success": pc, "n_episodes": n},
+        }
+        (out / "eval_info.json").write_text(json.dumps(info))
 
 
 def run_comparison(argv, monkeypatch, fake):
@@ -155,7 +161,12 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     pooled = result["pooled"]
     assert pooled["PatchWAM"]["success"] == 1.0 and pooled["PatchWAM"]["episodes"] == 16
     assert pooled["ACT"]["success"] == 0.5 and pooled["ACT"]["ci95"][0] < 0.5 < pooled["ACT"]["ci95"][1]
-    assert "| reach-v3 | easy | ACT | 0 | own | 50% (15-85) | 200 |" in (tmp_path / "results.md").read_text()
+    # the median max reward over the final checkpoint's 4 episodes (one block, rewards 0, 1, 2, 3)
+    assert {r["max_reward"] for r in rows} == {1.5}
+    assert (
+        "| reach-v3 | easy | ACT | 0 | own | 50% (15-85) | 1.50 | 200 |"
+        in (tmp_path / "results.md").read_text()
+    )
     assert (tmp_path / "learning_curves.png").stat().st_size > 0
     # resumed: the data, the trainings and every evaluated block are reused
     fake.trained.clear(), fake.evaluated.clear()
@@ -173,7 +184,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     policy_comparison.main([*argv, "--report-only"])
     assert fake.trained == [] and fake.evaluated == []
     assert (
-        "| reach-v3 | easy | ACT | 0 | own | 50% (15-85) | 200 | 10.0 |"
+        "| reach-v3 | easy | ACT | 0 | own | 50% (15-85) | 1.50 | 200 | 10.0 |"
         in (tmp_path / "results.md").read_text()
     )
     assert (tmp_path / "results.md").read_text().count("| 0.250 |") == 7
