@@ -320,6 +320,9 @@ def main(argv: list[str] | None = None):
     p.add_argument(
         "--patch-size", type=int, default=8, help="PatchWAM's PCA frame codec: pixels per token side"
     )
+    p.add_argument(
+        "--token-dim", type=int, default=48, help="PatchWAM's PCA frame codec: components kept per patch"
+    )
     p.add_argument("--action-noise", type=float, default=0.1)
     p.add_argument("--budget-minutes", type=float, default=17.0, help="wall clock per training")
     p.add_argument("--eval-every-minutes", type=float, default=None, help="learning-curve spacing")
@@ -357,7 +360,7 @@ def main(argv: list[str] | None = None):
         if not data.exists():
             record(tasks, data, args.episodes, args.image_size, action_noise=args.action_noise)
         if not codec.exists():
-            fit_codec(data, codec, patch_size=args.patch_size)
+            fit_codec(data, codec, patch_size=args.patch_size, token_dim=args.token_dim)
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else [args.peer_seed]:
                 run_dir = out / "runs" / name / f"{model.replace(' ', '_')}_seed{seed}"

@@ -76,7 +76,7 @@ class FakeCLIs:
     own instruction, in none told another's, and in half of ACT's and Diffusion Policy's."""
 
     def __init__(self):
-        self.trained, self.evaluated = [], []
+        self.trained, self.evaluated, self.codecs = [], [], []
 
     def train_for(self, args, log_file, checkpoints, budget_s, marks_s=()):
         self.trained.append((args, budget_s, marks_s))
@@ -111,7 +111,12 @@ def run_comparison(argv, monkeypatch, fake):
     monkeypatch.setattr(compare_controls, "run", fake.eval)
     monkeypatch.setattr(policy_comparison, "chunk_latency", lambda ckpt: 0.25)
     monkeypatch.setattr(
-        policy_comparison, "fit_codec", lambda data, codec, patch_size: codec.mkdir(parents=True)
+        policy_comparison,
+        "fit_codec",
+        lambda data, codec, patch_size, token_dim: (
+            fake.codecs.append((codec.name, patch_size, token_dim)),
+            codec.mkdir(parents=True),
+        ),
     )
     policy_comparison.main(argv)
 
@@ -121,6 +126,8 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     argv = ["--output", str(tmp_path), "--tasks", "reach-v3", "FetchReach", "--episodes", "1"]
     argv += ["--image-size", "32", "--budget-minutes", "0.5", "--eval-every-minutes", "0.2"]
     argv += [
+        "--token-dim",
+        "96",
         "--eval-episodes",
         "4",
         "--curve-eval-episodes",
@@ -136,6 +143,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     assert "--policy.pretrained_backbone_weights=null" in act and "--policy.n_action_steps=20" in act
     patchwam = [a for a, _, _ in fake.trained if any(x.startswith("--config_path=") for x in a)]
     assert all("--policy.image_size=[32,32]" in a for a in patchwam)  # the recorded frames' size
+    assert fake.codecs == [("reach-v3", 8, 96), ("FetchReach", 8, 96)]  # one codec per task, as asked
     assert len(patchwam) == 4 and {x for a in patchwam for x in a if x.startswith("--seed=")} == {
         "--seed=0",
         "--seed=1",
