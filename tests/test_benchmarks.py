@@ -148,3 +148,20 @@ def test_rollout_frames_puts_evenly_spaced_frames_of_each_video_in_one_row(tmp_p
     # video a: frames 0, 10, 20 (values 0, 100, 200); the codec is lossy, so to within a few levels
     centres = [grid[16, 32 * k + 16].mean() for k in range(3)]
     assert centres == pytest.approx([0, 100, 200], abs=8)
+
+
+def test_codec_detail_reports_the_error_tail_falling_to_zero_at_full_width(tmp_path):
+    from helpers import make_dataset
+
+    from benchmarks import codec_detail
+
+    data = make_dataset(tmp_path / "data", episodes=2, length=24, hw=(32, 32))
+    argv = ["--dataset-root", str(data), "--token-dims", "12", "96", "192", "--output", str(tmp_path / "out")]
+    codec_detail.main(argv + ["--shown", "2"])
+    res = json.loads((tmp_path / "out" / "results.json").read_text())["token_dims"]
+    assert res["12"]["psnr_db"] < res["96"]["psnr_db"] < res["192"]["psnr_db"]
+    assert res["12"]["pixel_error_p999"] > 0.1 and res["96"]["pixel_error_p999"] > 0.1  # random frames: lossy
+    assert res["192"]["pixel_error_p999"] < 1e-4  # all 3 x 8 x 8 components: the exact inverse
+    from PIL import Image
+
+    assert Image.open(tmp_path / "out" / "frames.png").size == (2 * 32, 4 * 32)  # 2 frames; 1 + 3 rows
