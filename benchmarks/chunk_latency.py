@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from diffusers.models.attention_dispatch import _AttentionBackendRegistry
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.policies.factory import get_policy_class
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
@@ -108,6 +109,14 @@ def build(name: str, K: int, **overrides):
         input_features=INPUTS, output_features=OUTPUTS, device="cpu", **fields
     )
     return get_policy_class(kind)(cfg).eval()
+
+
+def attention_backend_of(transformer, backend: str) -> None:
+    """diffusers' ``set_attention_backend`` for this model only: it also makes the backend the
+    process's default, which models built later would then inherit; that part is undone."""
+    before = _AttentionBackendRegistry.get_active_backend()[0]
+    transformer.set_attention_backend(backend)
+    _AttentionBackendRegistry.set_active_backend(before)
 
 
 def timed_interleaved(calls: list, repeats: int) -> list[tuple[float, float]]:
@@ -188,7 +197,7 @@ def main():
             # compiled code): the blocks compile at the next chunk, a warm-up call
             policy.config.compile_sampler = name.endswith(" compiled")
             if " flex" in name:  # flex attention for every block, the same way, after counting FLOPs
-                policy.model.backbone.transformer.set_attention_backend("flex")
+                attention_backend_of(policy.model.backbone.transformer, "flex")
     for row, (p50, p90) in zip(rows, timed_interleaved(calls, args.repeats)):
         floor = row["flops"] / rates[row["precision"]]
         row.update(p50_s=p50, p90_s=p90, floor_s=floor, over_floor=p50 / floor)

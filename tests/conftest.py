@@ -20,3 +20,17 @@ atexit.register(shutil.rmtree, _RUN_TMP, ignore_errors=True)
 import torch  # noqa: E402  (after OMP_NUM_THREADS is set)
 
 torch.set_num_threads(1)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _restore_attention_backend():
+    """diffusers' ``set_attention_backend`` also sets the process-wide default backend, which every
+    model built later in the run would inherit: restore it after each test."""
+    from diffusers.models.attention_dispatch import _AttentionBackendRegistry
+
+    before = _AttentionBackendRegistry.get_active_backend()[0]
+    yield
+    _AttentionBackendRegistry.set_active_backend(before)

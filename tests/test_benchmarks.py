@@ -71,6 +71,7 @@ def test_the_latency_benchmark_counts_fewer_flops_for_the_cached_prefix(tmp_path
     argv = [
         "--models",
         "PatchWAM",
+        "PatchWAM flex",  # flex attention for this model only: the next one is built with the default
         "PatchWAM clean",
         "--steps",
         "4",
@@ -86,6 +87,10 @@ def test_the_latency_benchmark_counts_fewer_flops_for_the_cached_prefix(tmp_path
         (r["model"], r["precision"]): r for r in json.loads((tmp_path / "results.json").read_text())["rows"]
     }
     noisy, clean = rows["PatchWAM", "float32"], rows["PatchWAM clean", "float32"]
+    assert (
+        rows["PatchWAM flex", "float32"]["flops"] == noisy["flops"]
+        and rows["PatchWAM flex", "float32"]["p50_s"] > 0
+    )
     # the FLOP ratio is the token-count bound K (P + N) / (P + K N) up to the per-token-free parts
     assert noisy["flops"] / clean["flops"] == pytest.approx(clean["cache_bound"], rel=0.1)
 
