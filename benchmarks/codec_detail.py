@@ -36,8 +36,8 @@ def main(argv: list[str] | None = None) -> None:
     frames = dataset_frames(args.dataset_root)
     fit, held_out = frames[0::2], frames[1::2]  # alternate frames: fitted on one half, measured on the other
     grid = (frames.shape[-2] // args.patch_size, frames.shape[-1] // args.patch_size)
-    shown = held_out[torch.linspace(0, len(held_out) - 1, args.shown).long()]
-    rows, results = [shown], {}
+    shown = torch.linspace(0, len(held_out) - 1, args.shown).long()
+    rows, results = [held_out[shown]], {}
     for d in args.token_dims:
         codec = PCAPatchCodec.fit(fit, args.patch_size, d)
         rec = codec.decode(codec.encode(held_out), grid).clamp(0, 1)
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> None:
             "pixel_error_p99": float(p99),
             "pixel_error_p999": float(p999),
         }
-        rows.append(codec.decode(codec.encode(shown), grid).clamp(0, 1))
+        rows.append(rec[shown])
         print(f"token_dim {d}: " + ", ".join(f"{k} {v:.3f}" for k, v in results[d].items()), flush=True)
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / "results.json").write_text(

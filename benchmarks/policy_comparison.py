@@ -198,6 +198,11 @@ def chunk_latency(ckpt: Path, repeats: int = 5) -> float:
     return median_time(chunk_call(policy, obs), repeats, warmup=1)
 
 
+def eval_dir(run_dir: Path, task: str, instruction: str, updates: int) -> Path:
+    """Where a checkpoint's evaluation on one task under one instruction condition is kept."""
+    return run_dir / f"eval_{task}_{instruction}_{updates}"
+
+
 def median_max_reward(eval_dir: Path, episodes: int) -> float | None:
     """The median over the first ``episodes`` episodes of each one's highest reward, from the
     ``eval_info.json`` of ``lerobot-eval`` in each block: how far a policy gets where it does not
@@ -219,7 +224,7 @@ def finish(run_dir: Path, rows: list[dict]) -> None:
         done.write_text(json.dumps({"chunk_s": chunk_latency(Path(final) / "pretrained_model")}))
     rows = [r | json.loads(done.read_text()) for r in rows]
     for r in rows:
-        final_eval = run_dir / f"eval_{r['task']}_{r['instruction']}_{r['curve'][-1]['updates']}"
+        final_eval = eval_dir(run_dir, r["task"], r["instruction"], r["curve"][-1]["updates"])
         r.setdefault("max_reward", median_max_reward(final_eval, r["episodes"]))
     (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
 
@@ -266,11 +271,12 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
         for instruction, extra in conditions.items():
             curve = []
             for k, c in enumerate(training["checkpoints"]):
-                label = f"eval_{task}_{instruction}_{c['step']}"
                 last = k == len(training["checkpoints"]) - 1
                 episodes = args.eval_episodes if last else args.curve_eval_episodes or args.eval_episodes
                 model_dir = Path(c["path"]) / "pretrained_model"
-                res = evaluated(model_dir, run_dir / label, env, args, episodes, extra)
+                res = evaluated(
+                    model_dir, eval_dir(run_dir, task, instruction, c["step"]), env, args, episodes, extra
+                )
                 curve.append({"minutes": c["elapsed_s"] / 60, "updates": c["step"], **res})
                 print(
                     f"{model} seed {seed} {task} ({instruction} instruction) update {c['step']}: "

@@ -105,6 +105,14 @@ def observation(B=2, cams=(CAM,), state_dim=14, hw=(32, 32), tasks=None, seed=0)
     return obs
 
 
+def chunk_noise(policy, obs, seed=0):
+    """The initial noise of one chunk ``[x_1 ; u_1]`` for ``obs`` (its frame tokens, then the actions),
+    to pass as ``predict_action_chunk(obs, noise=...)``."""
+    x_ref = policy.image_codec.encode(obs[CAM])
+    shape = (x_ref.shape[0], x_ref.shape[1] + policy.config.chunk_size, x_ref.shape[2])
+    return torch.randn(shape, generator=torch.Generator().manual_seed(seed))
+
+
 def make_dataset(
     root: Path,
     episodes=2,

@@ -3,7 +3,7 @@ the wrong-instruction env option."""
 
 import pytest
 import torch
-from helpers import CAM, observation, tiny_policy
+from helpers import chunk_noise, observation, tiny_policy
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.envs.metaworld import TASK_DESCRIPTIONS
 
@@ -101,13 +101,7 @@ def test_the_instruction_reaches_the_actions_for_the_same_observation_and_noise(
     policy.eval()
     assert policy.config.text_encoder == "hashed"
     obs = observation()
-    x_ref = policy.image_codec.encode(obs[CAM])
-    noise = torch.randn(
-        2,
-        x_ref.shape[1] + policy.config.chunk_size,
-        x_ref.shape[2],
-        generator=torch.Generator().manual_seed(1),
-    )
+    noise = chunk_noise(policy, obs, seed=1)
 
     def chunk(instruction):
         with torch.no_grad():

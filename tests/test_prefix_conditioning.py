@@ -7,7 +7,7 @@ wherever the two modes agree (sigma = 0).
 
 import pytest
 import torch
-from helpers import CAM, observation, tiny_policy
+from helpers import chunk_noise, observation, tiny_policy
 
 from lerobot_patchwam.core.flow import euler_solve
 
@@ -158,9 +158,7 @@ def test_flex_attention_gives_the_same_chunk_as_the_default_backend(mode):
     block mask; the chunk must not change (benchmarks/chunk_latency.py times it)."""
     policy = tiny_policy(prefix_conditioning=mode, num_inference_steps=2).eval()
     obs = observation(tasks=TASKS)
-    x_ref = policy.image_codec.encode(obs[CAM])
-    shape = (2, x_ref.shape[1] + policy.config.chunk_size, x_ref.shape[2])
-    noise = torch.randn(shape, generator=torch.Generator().manual_seed(3))
+    noise = chunk_noise(policy, obs, seed=3)
     ref = policy.predict_action_chunk(obs, noise=noise.clone())
     policy.model.backbone.transformer.set_attention_backend("flex")
     torch.testing.assert_close(policy.predict_action_chunk(obs, noise=noise.clone()), ref)
