@@ -215,6 +215,39 @@ def median_max_reward(eval_dir: Path, episodes: int) -> float | None:
     return statistics.median(rewards[:episodes]) if rewards else None
 
 
+def block_success(eval_dir: Path, episodes: int) -> float | None:
+    """Success over the first ``episodes`` episodes of an evaluation (whole blocks of ``EVAL_BLOCK``
+    seeds, read back from each block's ``eval_info.json``), or None where a block is missing."""
+    k = n = 0.0
+    for b in range(math.ceil(episodes / EVAL_BLOCK)):
+        info = eval_dir / f"block{b}" / "eval_info.json"
+        if not info.exists():
+            return None
+        overall = json.loads(info.read_text())["overall"]
+        k, n = k + overall["pc_success"] / 100 * overall["n_episodes"], n + overall["n_episodes"]
+    return k / n
+
+
+def single_task_rows(single: Path, rows: list[dict], episodes: int) -> list[str]:
+    """Table lines: each multi-task model's success on a task beside the single-task runs of the same
+    model on that task under ``single`` (another comparison's ``--output``), on the same first
+    ``episodes`` evaluation seeds."""
+    pct = lambda p, n: f"{100 * p:.0f}% ({'-'.join(f'{100 * x:.0f}' for x in wilson_interval(p * n, n))})"  # noqa: E731
+    lines = []
+    for r in (r for r in rows if r["instruction"] == "own"):
+        for f in sorted(
+            (single / "runs" / r["task"]).glob(f"{r['model'].replace(' ', '_')}_seed*/rows.json")
+        ):
+            mine = json.loads(f.read_text())[0]
+            p = block_success(eval_dir(f.parent, r["task"], "own", mine["updates"]), episodes)
+            if p is not None:
+                lines.append(
+                    f"| {r['task']} | {r['model']} | {pct(r['success'], r['episodes'])} | {r['updates']} "
+                    f"| {mine['seed']} | {pct(p, episodes)} | {mine['updates']} |"
+                )
+    return lines
+
+
 def finish(run_dir: Path, rows: list[dict]) -> None:
     """Writes a run's ``rows.json``: its result rows with the final checkpoint's ``chunk_s`` (measured
     once, kept in ``latency.json``) and median max reward."""
@@ -347,6 +380,12 @@ def main(argv: list[str] | None = None):
     p.add_argument(
         "--report-only", action="store_true", help="write the tables of the finished runs, run nothing"
     )
+    p.add_argument(
+        "--single-task-output",
+        type=Path,
+        default=Path("outputs/policy_comparison"),
+        help="with --multitask: the single-task comparison's --output, whose runs on MT10 tasks the report sets beside the multi-task ones",
+    )
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)
     args.models = args.models or (["PatchWAM", "ACT"] if args.multitask else list(MODELS))
@@ -464,6 +503,17 @@ def write_results(out: Path, rows: list[dict], args) -> None:
                     f"| {r['task']} | {r['seed']} | {pct(r)} | {pct(w)} | "
                     f"{100 * (w['success'] - r['success']):+.0f} |"
                 )
+        single = single_task_rows(args.single_task_output, rows, args.eval_episodes)
+        if single:
+            lines += [
+                "",
+                f"Against the single-task runs in {args.single_task_output} (same model, same first "
+                f"{args.eval_episodes} evaluation seeds; updates of the multi-task model are over all its tasks):",
+                "",
+                "| task | model | multi-task | updates | single-task seed | single-task | updates |",
+                "|---|---|---|---|---|---|---|",
+                *single,
+            ]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     if any(len(r["curve"]) > 1 for r in rows):
         plot(out / "learning_curves.png", rows)

@@ -209,8 +209,15 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
     tasks = ("reach-v3", "drawer-open-v3", "button-press-topdown-v3")
     monkeypatch.setattr(policy_comparison, "MT10_TASKS", tasks)
     fake = FakeCLIs()
-    argv = ["--multitask", "--output", str(tmp_path), "--episodes", "1", "--image-size", "32"]
-    argv += ["--seeds", "0", "--eval-episodes", "2"]
+    common = ["--episodes", "1", "--image-size", "32", "--seeds", "0", "--eval-episodes", "2"]
+    single = tmp_path / "single"  # a single-task PatchWAM on one of the tasks, for the report
+    run_comparison(
+        ["--output", str(single), "--tasks", "drawer-open-v3", "--models", "PatchWAM", *common],
+        monkeypatch,
+        fake,
+    )
+    fake = FakeCLIs()
+    argv = ["--multitask", "--output", str(tmp_path), "--single-task-output", str(single), *common]
     run_comparison(argv, monkeypatch, fake)
     assert len(fake.trained) == 2  # one PatchWAM, one ACT, on the one dataset of all tasks
     assert all(f"--dataset.root={tmp_path / 'data' / 'mt10'}" in a for a, _, _ in fake.trained)
@@ -231,6 +238,12 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
     assert len(rows) == 9
     md = (tmp_path / "results.md").read_text()
     assert "| drawer-open-v3 | 0 | 100% (34-100) | 0% (0-66) | -100 |" in md
+    # beside the single-task run of the same model on the same seeds; no single-task ACT, no ACT line
+    side = [line for line in md.splitlines() if line.startswith("| drawer-open-v3 | PatchWAM |")]
+    assert side == ["| drawer-open-v3 | PatchWAM | 100% (34-100) | 200 | 0 | 100% (34-100) | 200 |"]
+    assert not any(
+        line.startswith(("| reach-v3 | PatchWAM |", "| drawer-open-v3 | ACT |")) for line in md.splitlines()
+    )
 
 
 def test_the_chunk_latency_of_a_saved_checkpoint_is_measured_on_its_own_input_shapes():
