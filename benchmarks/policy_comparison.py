@@ -340,12 +340,16 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
 
 
 def pooled(rows: list[dict]) -> dict:
-    """Success pooled over tasks and seeds: every episode counts once (seed spread is not in the
-    interval)."""
-    n = sum(r["episodes"] for r in rows)
-    k = sum(r["success"] * r["episodes"] for r in rows)
-    lo, hi = wilson_interval(k, n)
-    return {"success": k / n, "episodes": n, "ci95": [lo, hi]}
+    """Success pooled over tasks, every task weighing the same: a task's runs (seeds) are averaged,
+    each counting ``1 / runs`` of its episodes, so a model with more seeds on one task does not tilt
+    the pool towards it (the seed spread is not in the interval). ``episodes``: those evaluated."""
+    runs = {}
+    for r in rows:
+        runs[r["task"]] = runs.get(r["task"], 0) + 1
+    n = sum(r["episodes"] / runs[r["task"]] for r in rows)
+    k = sum(r["success"] * r["episodes"] / runs[r["task"]] for r in rows)
+    lo, hi = wilson_interval(k, round(n))
+    return {"success": k / n, "episodes": sum(r["episodes"] for r in rows), "ci95": [lo, hi]}
 
 
 def main(argv: list[str] | None = None):
@@ -469,7 +473,7 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         )
     lines += [
         "",
-        f"Pooled over seeds and the tasks every model has finished ({', '.join(sorted(common))}; every episode once):",
+        f"Pooled over the tasks every model has finished ({', '.join(sorted(common))}; each task weighs the same, its seeds averaged):",
         "",
         "| model | success | episodes | mean updates | saved params |",
         "|---|---|---|---|---|",

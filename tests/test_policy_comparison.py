@@ -249,3 +249,11 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
 def test_the_chunk_latency_of_a_saved_checkpoint_is_measured_on_its_own_input_shapes():
     fixture = Path(__file__).parent / "fixtures" / "patchwam_tiny_7576c00"
     assert 0 < policy_comparison.chunk_latency(fixture, repeats=2) < 30
+
+
+def test_the_pool_weighs_every_task_the_same_however_many_seeds_it_has():
+    row = lambda task, success: {"task": task, "success": success, "episodes": 20}  # noqa: E731
+    p = policy_comparison.pooled([row("a", 1.0), row("a", 0.8), row("b", 0.0)])
+    assert p["success"] == pytest.approx(0.45)  # (0.9 + 0.0) / 2, not 36 of 60
+    assert p["episodes"] == 60
+    assert p["ci95"] == pytest.approx(list(policy_comparison.wilson_interval(18, 40)))
