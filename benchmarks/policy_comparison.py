@@ -537,6 +537,8 @@ def plot(path: Path, rows: list[dict]) -> None:
                 [c["minutes"] for c in r["curve"]],
                 [100 * c["success"] for c in r["curve"]],
                 marker="o",
+                color=f"C{MODELS.index(r['model'])}",  # one colour a model in every panel
+                linestyle=":" if r["instruction"] == "wrong" else ("-" if r["seed"] == 0 else "--"),
                 label=f"{r['model']} seed {r['seed']}"
                 + (" (wrong instr.)" if r["instruction"] == "wrong" else ""),
             )
