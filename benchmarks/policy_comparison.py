@@ -42,6 +42,7 @@ import shutil
 import statistics
 import time
 from argparse import Namespace
+from collections import Counter
 from pathlib import Path
 
 from lerobot.envs.metaworld import DIFFICULTY_TO_TASKS, TASK_DESCRIPTIONS
@@ -203,36 +204,46 @@ def eval_dir(run_dir: Path, task: str, instruction: str, updates: int) -> Path:
     return run_dir / f"eval_{task}_{instruction}_{updates}"
 
 
+def block_infos(eval_dir: Path, episodes: int) -> list[dict] | None:
+    """The ``eval_info.json`` of each block of ``EVAL_BLOCK`` seeds that the first ``episodes``
+    episodes of an evaluation span, or None where one is missing."""
+    files = [eval_dir / f"block{k}" / "eval_info.json" for k in range(math.ceil(episodes / EVAL_BLOCK))]
+    return [json.loads(f.read_text()) for f in files] if all(f.exists() for f in files) else None
+
+
 def median_max_reward(eval_dir: Path, episodes: int) -> float | None:
     """The median over the first ``episodes`` episodes of each one's highest reward, from the
     ``eval_info.json`` of ``lerobot-eval`` in each block: how far a policy gets where it does not
     succeed (MetaWorld's shaped reward reaches 10 at success and, in its pick-and-place tasks, passes 1
     once the object is grasped)."""
-    rewards = []
-    for k in range(math.ceil(episodes / EVAL_BLOCK)):
-        info = json.loads((eval_dir / f"block{k}" / "eval_info.json").read_text())
-        rewards += [r for t in info.get("per_task", []) for r in t["metrics"]["max_rewards"]]
+    infos = block_infos(eval_dir, episodes)
+    if infos is None:
+        raise FileNotFoundError(f"{eval_dir} lacks a block of its first {episodes} episodes.")
+    rewards = [r for info in infos for t in info.get("per_task", []) for r in t["metrics"]["max_rewards"]]
     return statistics.median(rewards[:episodes]) if rewards else None
 
 
 def block_success(eval_dir: Path, episodes: int) -> float | None:
-    """Success over the first ``episodes`` episodes of an evaluation (whole blocks of ``EVAL_BLOCK``
-    seeds, read back from each block's ``eval_info.json``), or None where a block is missing."""
-    k = n = 0.0
-    for b in range(math.ceil(episodes / EVAL_BLOCK)):
-        info = eval_dir / f"block{b}" / "eval_info.json"
-        if not info.exists():
-            return None
-        overall = json.loads(info.read_text())["overall"]
-        k, n = k + overall["pc_success"] / 100 * overall["n_episodes"], n + overall["n_episodes"]
-    return k / n
+    """Success over the first ``episodes`` episodes of an evaluation (whole blocks), or None where a
+    block is missing."""
+    infos = block_infos(eval_dir, episodes)
+    if infos is None:
+        return None
+    overall = [i["overall"] for i in infos]
+    return sum(o["pc_success"] / 100 * o["n_episodes"] for o in overall) / sum(
+        o["n_episodes"] for o in overall
+    )
+
+
+def percent(success: float, lo: float, hi: float) -> str:
+    """A success rate and its interval as the tables write them: ``55% (34-74)``."""
+    return f"{100 * success:.0f}% ({100 * lo:.0f}-{100 * hi:.0f})"
 
 
 def single_task_rows(single: Path, rows: list[dict], episodes: int) -> list[str]:
     """Table lines: each multi-task model's success on a task beside the single-task runs of the same
     model on that task under ``single`` (another comparison's ``--output``), on the same first
     ``episodes`` evaluation seeds."""
-    pct = lambda p, n: f"{100 * p:.0f}% ({'-'.join(f'{100 * x:.0f}' for x in wilson_interval(p * n, n))})"  # noqa: E731
     lines = []
     for r in (r for r in rows if r["instruction"] == "own"):
         for f in sorted(
@@ -241,9 +252,10 @@ def single_task_rows(single: Path, rows: list[dict], episodes: int) -> list[str]
             mine = json.loads(f.read_text())[0]
             p = block_success(eval_dir(f.parent, r["task"], "own", mine["updates"]), episodes)
             if p is not None:
+                interval = wilson_interval(p * episodes, episodes)
                 lines.append(
-                    f"| {r['task']} | {r['model']} | {pct(r['success'], r['episodes'])} | {r['updates']} "
-                    f"| {mine['seed']} | {pct(p, episodes)} | {mine['updates']} |"
+                    f"| {r['task']} | {r['model']} | {percent(r['success'], *r['ci95'])} | {r['updates']} "
+                    f"| {mine['seed']} | {percent(p, *interval)} | {mine['updates']} |"
                 )
     return lines
 
@@ -343,9 +355,7 @@ def pooled(rows: list[dict]) -> dict:
     """Success pooled over tasks, every task weighing the same: a task's runs (seeds) are averaged,
     each counting ``1 / runs`` of its episodes, so a model with more seeds on one task does not tilt
     the pool towards it (the seed spread is not in the interval). ``episodes``: those evaluated."""
-    runs = {}
-    for r in rows:
-        runs[r["task"]] = runs.get(r["task"], 0) + 1
+    runs = Counter(r["task"] for r in rows)
     n = sum(r["episodes"] / runs[r["task"]] for r in rows)
     k = sum(r["success"] * r["episodes"] / runs[r["task"]] for r in rows)
     lo, hi = wilson_interval(k, round(n))
@@ -457,7 +467,7 @@ def write_results(out: Path, rows: list[dict], args) -> None:
             default=str,
         )
     )
-    pct = lambda r: f"{100 * r['success']:.0f}% ({100 * r['ci95'][0]:.0f}-{100 * r['ci95'][1]:.0f})"  # noqa: E731
+    pct = lambda r: percent(r["success"], *r["ci95"])  # noqa: E731
     lines = [
         f"{args.budget_minutes} min of wall clock per training on one core, batch {args.batch_size}; "
         f"{args.eval_episodes} evaluation episodes per task from seed {args.eval_seed}; 95% Wilson intervals",
