@@ -268,10 +268,64 @@ def finish(run_dir: Path, rows: list[dict]) -> None:
         final = json.loads((run_dir / "training.json").read_text())["checkpoints"][-1]["path"]
         done.write_text(json.dumps({"chunk_s": chunk_latency(Path(final) / "pretrained_model")}))
     rows = [r | json.loads(done.read_text()) for r in rows]
-    for r in rows:
+    for r in (r for r in rows if "max_reward" not in r):
         final_eval = eval_dir(run_dir, r["task"], r["instruction"], r["curve"][-1]["updates"])
-        r.setdefault("max_reward", median_max_reward(final_eval, r["episodes"]))
+        r["max_reward"] = median_max_reward(final_eval, r["episodes"])
     (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
+
+
+# The settings a restored run must share with this comparison for its rows to sit in the same table.
+PROTOCOL = (
+    "multitask",
+    "episodes",
+    "image_size",
+    "action_noise",
+    "budget_minutes",
+    "batch_size",
+    "eval_episodes",
+    "eval_seed",
+)
+
+
+def run_dir_of(out: Path, group: str, model: str, seed: int) -> Path:
+    return out / "runs" / group / f"{model.replace(' ', '_')}_seed{seed}"
+
+
+def restore(out: Path, results: Path, args) -> int:
+    """Writes the rows of an earlier comparison's ``results.json`` (e.g. the committed
+    ``benchmarks/results/policy_comparison.json``) under ``out`` as finished runs, where ``out`` has no
+    such run: a fresh checkout adds runs to a published table without redoing it. A restored run has no
+    checkpoints: it is reported as it was and never trained or evaluated again. Refused where the
+    file's protocol (``PROTOCOL``) differs from this comparison's. Returns the runs restored."""
+    try:
+        earlier = json.loads(results.read_text())
+        theirs, rows = earlier["args"], earlier["rows"]
+    except (OSError, ValueError, KeyError) as e:
+        raise SystemExit(f"--restore {results}: not a results.json of this benchmark ({e}).") from None
+    differ = [
+        f"{k} {theirs.get(k)} there, {getattr(args, k)} here"
+        for k in PROTOCOL
+        if theirs.get(k) != getattr(args, k)
+    ]
+    if differ:
+        raise SystemExit(
+            f"--restore {results}: its runs were made under another protocol ({'; '.join(differ)}); "
+            "pass the same settings, or another --output, so that one table holds one protocol."
+        )
+    runs: dict[Path, list[dict]] = {}
+    for r in rows:
+        group = "mt10" if args.multitask else r["task"]
+        runs.setdefault(run_dir_of(out, group, r["model"], r["seed"]), []).append(r)
+    restored = 0
+    for run_dir, mine in runs.items():
+        if (run_dir / "rows.json").exists() or (run_dir / "training.json").exists():
+            continue  # this folder's own run wins
+        run_dir.mkdir(parents=True)
+        (run_dir / "latency.json").write_text(json.dumps({"chunk_s": mine[0]["chunk_s"]}))
+        (run_dir / "restored.json").write_text(json.dumps({"from": str(results)}))
+        (run_dir / "rows.json").write_text(json.dumps(mine, indent=2))
+        restored += 1
+    return restored
 
 
 def evaluated(
@@ -400,12 +454,20 @@ def main(argv: list[str] | None = None):
         default=Path("outputs/policy_comparison"),
         help="with --multitask: the single-task comparison's --output, whose runs on MT10 tasks the report sets beside the multi-task ones",
     )
+    p.add_argument(
+        "--restore",
+        type=Path,
+        default=None,
+        help="an earlier results.json whose runs are reported as finished (not rerun) where --output lacks them",
+    )
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)
     args.models = args.models or (["PatchWAM", "ACT"] if args.multitask else list(MODELS))
     default_out = "outputs/policy_comparison" + ("_mt10" if args.multitask else "")
     out = (args.output or Path(default_out)).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    if args.restore:
+        print(f"Restored {restore(out, args.restore, args)} finished runs from {args.restore}", flush=True)
     if args.report_only:  # the tables of the finished runs (latencies measured where missing)
         for f in (out / "runs").glob("*/*/rows.json"):
             finish(f.parent, json.loads(f.read_text()))
@@ -422,7 +484,9 @@ def main(argv: list[str] | None = None):
             fit_codec(data, codec, patch_size=args.patch_size, token_dim=args.token_dim)
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else [args.peer_seed]:
-                run_dir = out / "runs" / name / f"{model.replace(' ', '_')}_seed{seed}"
+                run_dir = run_dir_of(out, name, model, seed)
+                if (run_dir / "restored.json").exists():
+                    continue  # reported as it was (``restore``)
                 finish(run_dir, run_model(model, seed, data, codec, run_dir, tasks, args.multitask, args))
                 write_results(out, finished_rows(out), args)
     print((out / "results.md").read_text())

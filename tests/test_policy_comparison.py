@@ -1,6 +1,7 @@
 """The policy comparison's bookkeeping (the CLIs stood in for) and the wall-clock stop of a training."""
 
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -257,3 +258,28 @@ def test_the_pool_weighs_every_task_the_same_however_many_seeds_it_has():
     assert p["success"] == pytest.approx(0.45)  # (0.9 + 0.0) / 2, not 36 of 60
     assert p["episodes"] == 60
     assert p["ci95"] == pytest.approx(list(policy_comparison.wilson_interval(18, 40)))
+
+
+def test_a_published_results_file_restores_its_runs_and_only_under_the_same_protocol(tmp_path, monkeypatch):
+    fake = FakeCLIs()
+    argv = ["--tasks", "reach-v3", "--models", "ACT", "--episodes", "1", "--image-size", "32"]
+    argv += ["--budget-minutes", "0.5", "--eval-episodes", "2"]
+    run_comparison(["--output", str(tmp_path / "a"), *argv], monkeypatch, fake)
+    published = tmp_path / "published.json"
+    shutil.copy(tmp_path / "a" / "results.json", published)  # the checkpoints are not published
+    rows = json.loads(published.read_text())["rows"]
+    # a fresh checkout: the published run is reported as it was, and not trained or evaluated again
+    fake.trained.clear(), fake.evaluated.clear()
+    new = ["--output", str(tmp_path / "b"), *argv, "--restore", str(published)]
+    run_comparison([*new, "--report-only"], monkeypatch, fake)
+    assert json.loads((tmp_path / "b" / "results.json").read_text())["rows"] == rows
+    # a new model added beside it is trained; the restored run still is not
+    run_comparison([*new, "--models", "ACT", "PatchWAM", "--seeds", "0"], monkeypatch, fake)
+    assert len(fake.trained) == 1 and any(a.startswith("--config_path=") for a in fake.trained[0][0])
+    b = json.loads((tmp_path / "b" / "results.json").read_text())["rows"]
+    assert [r["model"] for r in b] == ["PatchWAM", "ACT"] and b[1] == rows[0]
+    # another protocol (a longer budget) is refused, naming what differs, and writes nothing
+    other = ["--output", str(tmp_path / "c"), *argv, "--restore", str(published), "--budget-minutes", "17"]
+    with pytest.raises(SystemExit, match=r"another protocol \(budget_minutes 0.5 there, 17.0 here\)"):
+        run_comparison([*other, "--report-only"], monkeypatch, fake)
+    assert not (tmp_path / "c" / "runs").exists()
