@@ -49,6 +49,7 @@ from lerobot.envs.metaworld import DIFFICULTY_TO_TASKS, TASK_DESCRIPTIONS
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
 from lerobot_patchwam.commands.runner import bin_path
+from lerobot_patchwam.sim.baselines import zero_action_success
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
 from lerobot_patchwam.sim.tasks import FETCH_TASKS, MT10_TASKS
 
@@ -405,6 +406,17 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
     return rows
 
 
+def zero_action(out: Path, task: str, episode_length: int, args) -> float:
+    """The zero action's success on the comparison's evaluation seeds and episode length (the floor a
+    success rate is read against), computed once and kept under ``out/zero_action``."""
+    done = out / "zero_action" / f"{task}_{args.eval_seed}_{args.eval_episodes}x{episode_length}.json"
+    if not done.exists():
+        rate = zero_action_success(task, args.image_size, args.eval_episodes, args.eval_seed, episode_length)
+        done.parent.mkdir(parents=True, exist_ok=True)
+        done.write_text(json.dumps({"success": rate}))
+    return json.loads(done.read_text())["success"]
+
+
 def pooled(rows: list[dict]) -> dict:
     """Success pooled over tasks, every task weighing the same: a task's runs (seeds) are averaged,
     each counting ``1 / runs`` of its episodes, so a model with more seeds on one task does not tilt
@@ -523,10 +535,19 @@ def write_results(out: Path, rows: list[dict], args) -> None:
                     "mean_train_s": sum(r["train_s"] for r in mine) / len(mine),
                     "parameters": mine[0]["parameters"],
                 }
+    lengths = {r["task"]: r["episode_length"] for r in rows}
+    floor = {t: zero_action(out, t, n, args) for t, n in lengths.items()}
     settings = {k: v for k, v in vars(args).items() if k != "flags"} | {"output": str(out)}
     (out / "results.json").write_text(
         json.dumps(
-            {"args": settings, "peers": PEERS, "save_every": SAVE_EVERY, "pooled": models, "rows": rows},
+            {
+                "args": settings,
+                "peers": PEERS,
+                "save_every": SAVE_EVERY,
+                "pooled": models,
+                "zero_action": floor,
+                "rows": rows,
+            },
             indent=2,
             default=str,
         )
@@ -556,6 +577,17 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         lines.append(
             f"| {name} | {pct(m)} | {m['episodes']} | {m['mean_updates']:.0f} | {m['parameters']:,} |"
         )
+    lines += [
+        "",
+        f"The zero action on the same {args.eval_episodes} seeds and episode lengths (what a task gives for nothing):",
+        "",
+        "| task | episode length | zero action |",
+        "|---|---|---|",
+        *(
+            f"| {t} | {lengths[t]} | {percent(p, *wilson_interval(p * args.eval_episodes, args.eval_episodes))} |"
+            for t, p in floor.items()
+        ),
+    ]
     if args.multitask:
         lines += [
             "",

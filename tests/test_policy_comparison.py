@@ -77,7 +77,11 @@ class FakeCLIs:
     own instruction, in none told another's, and in half of ACT's and Diffusion Policy's."""
 
     def __init__(self):
-        self.trained, self.evaluated, self.codecs = [], [], []
+        self.trained, self.evaluated, self.codecs, self.zero = [], [], [], []
+
+    def zero_action(self, task, image_size, episodes, start_seed, episode_length):
+        self.zero.append((task, image_size, episodes, start_seed, episode_length))
+        return 0.25 if task.startswith("Fetch") else 0.0
 
     def train_for(self, args, log_file, checkpoints, budget_s, marks_s=()):
         self.trained.append((args, budget_s, marks_s))
@@ -111,6 +115,7 @@ def run_comparison(argv, monkeypatch, fake):
     monkeypatch.setattr(policy_comparison, "train_for", fake.train_for)
     monkeypatch.setattr(compare_controls, "run", fake.eval)
     monkeypatch.setattr(policy_comparison, "chunk_latency", lambda ckpt: 0.25)
+    monkeypatch.setattr(policy_comparison, "zero_action_success", fake.zero_action)
     monkeypatch.setattr(
         policy_comparison,
         "fit_codec",
@@ -177,10 +182,15 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
         in (tmp_path / "results.md").read_text()
     )
     assert (tmp_path / "learning_curves.png").stat().st_size > 0
+    # the zero action's floor, once a task, on the evaluation's seeds and episode length
+    lengths = {r["task"]: r["episode_length"] for r in rows}
+    assert sorted(fake.zero) == sorted((t, 32, 4, 1000, n) for t, n in lengths.items())
+    assert result["zero_action"] == {"reach-v3": 0.0, "FetchReach": 0.25}
+    assert f"| FetchReach | {lengths['FetchReach']} | 25% (5-70) |" in (tmp_path / "results.md").read_text()
     # resumed: the data, the trainings and every evaluated block are reused
     fake.trained.clear(), fake.evaluated.clear()
     run_comparison(argv, monkeypatch, fake)
-    assert fake.trained == [] and fake.evaluated == []
+    assert fake.trained == [] and fake.evaluated == [] and len(fake.zero) == 2  # the floor kept too
     assert json.loads((tmp_path / "results.json").read_text())["rows"] == rows
     # a second process given other tasks writes tables of every finished run in the folder
     argv.remove("reach-v3")

@@ -8,6 +8,7 @@ from helpers import cli, tiny_train_args
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_patchwam.sim import record as record_module
+from lerobot_patchwam.sim.baselines import zero_action_success
 from lerobot_patchwam.sim.record import record
 from lerobot_patchwam.sim.tasks import make_expert_env
 
@@ -44,6 +45,13 @@ def test_fetch_experts_succeed(task):
         wins += info["is_success"]
     env.close()
     assert wins == 3
+
+
+def test_the_zero_action_floor_counts_the_seeds_that_start_solved():
+    # seeds 1009 and 1012 place Fetch's object within 5 cm of its goal; 1010 and 1011 do not
+    assert zero_action_success("FetchPickAndPlace", 32, episodes=4, start_seed=1009, episode_length=5) == 0.5
+    assert zero_action_success("FetchPickAndPlace", 32, episodes=2, start_seed=1010, episode_length=5) == 0.0
+    assert zero_action_success("drawer-open-v3", 32, episodes=1, start_seed=1000, episode_length=20) == 0.0
 
 
 def test_recorder_writes_clean_actions_with_the_task_and_refuses_an_existing_root(tmp_path):

@@ -21,9 +21,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..model_card import add_evaluation
+from ..sim.baselines import zero_action_success
 from ..sim.record import record
 from ..world_model.scoring import future_frame_metrics
 from .fit_codec import fit_codec
@@ -111,28 +110,6 @@ def plot_learning_curve(rows: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
-
-
-# ---- zero-action baseline ----------------------------------------------------------------------
-def zero_action_success(
-    task: str, image_size: int, episodes: int, start_seed: int, episode_length: int
-) -> float:
-    """Success rate of doing nothing, on the seeds lerobot-eval uses (start_seed, start_seed + 1, ...)."""
-    from ..sim.metaworld import CheapMetaworldEnv
-
-    env = CheapMetaworldEnv(task, image_size, image_size, max_episode_steps=episode_length)
-    wins = 0
-    try:
-        for ep in range(episodes):
-            env.reset(seed=start_seed + ep)
-            for _ in range(episode_length):
-                _, _, terminated, truncated, info = env.step(np.zeros(4, dtype=np.float32))
-                if info.get("is_success") or terminated or truncated:
-                    break
-            wins += bool(info.get("is_success"))
-    finally:
-        env.close()
-    return wins / episodes
 
 
 # ---- the report --------------------------------------------------------------------------------

@@ -66,13 +66,13 @@ def task_spec(task: str) -> TaskSpec:
     return TaskSpec(4, 4, 25, 50) if task in FETCH_TASKS else TaskSpec(4, 4, 80, 200)
 
 
-def make_expert_env(task: str, image_size: int):
-    """An env with ``expert_action()`` and LeRobot's observation layout, and its spec."""
+def make_expert_env(task: str, image_size: int, **env_kwargs):
+    """An env with ``expert_action()`` and LeRobot's observation layout (the cheap-render env the
+    ``patchwam_metaworld`` / ``patchwam_fetch`` env types build; ``env_kwargs`` such as
+    ``max_episode_steps`` go to it), and its spec."""
     spec = task_spec(task)
     if task in FETCH_TASKS:
-        from .fetch import FetchEnv
-
-        return FetchEnv(task, observation_height=image_size, observation_width=image_size), spec
-    from .metaworld import CheapMetaworldEnv
-
-    return CheapMetaworldEnv(task, observation_height=image_size, observation_width=image_size), spec
+        from .fetch import FetchEnv as Env
+    else:
+        from .metaworld import CheapMetaworldEnv as Env
+    return Env(task, observation_height=image_size, observation_width=image_size, **env_kwargs), spec
