@@ -32,6 +32,14 @@ def test_config_parses_for_lerobot_train(path):
         assert cfg.policy.pretrained_backbone.startswith("black-forest-labs/FLUX.2-klein")
 
 
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_the_learning_rate_decays_over_the_whole_run(path):
+    # LeRobot's cosine holds the floor (1e-6) after `scheduler_decay_steps`; a shorter run is scaled
+    args = ["--policy.vae_path=outputs/demo/codec"] if '"pca"' in path.read_text() else []
+    cfg = draccus.parse(TrainPipelineConfig, config_path=str(path), args=args)
+    assert cfg.steps <= cfg.policy.scheduler_decay_steps
+
+
 def test_a_bad_field_reaches_the_command_line_user_with_its_message():
     # draccus would replace a ValueError by "Couldn't instantiate class"; ConfigError's text gets through
     with pytest.raises(draccus.utils.DecodingError, match="patchwam-fit-codec"):

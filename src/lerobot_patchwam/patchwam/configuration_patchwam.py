@@ -191,6 +191,13 @@ class PatchWAMConfig(PreTrainedConfig):
             1.09-1.22x faster after a first call that compiles for about a minute (each batch size
             compiles once more). The blocks stay compiled: a policy that samples during training (an
             in-training evaluation) trains through them as well, with the same loss.
+        optimizer_lr: AdamW's peak learning rate (the paper gives none; the preset's is ours).
+        scheduler_warmup_steps, scheduler_decay_steps, scheduler_decay_lr: LeRobot's cosine decay
+            with linear warm-up: the rate rises over the warm-up, falls to ``scheduler_decay_lr`` at
+            update ``scheduler_decay_steps``, and stays there. Where ``--steps`` is shorter, LeRobot
+            scales both to ``--steps``; where it is longer, every update past the decay runs at the
+            floor (1e-6), so a run longer than the preset's decay (``cpu-small``: 2,000) should set
+            ``--policy.scheduler_decay_steps`` to its length.
     """
 
     preset: str = "paper"
