@@ -30,7 +30,10 @@ checkpoint's chunk latency at batch 1, measured in this process on one thread) a
 finished trainings and evaluated blocks of 10 episodes are reused; a training that was stopped
 before its budget was spent is started again from scratch (a wall-clock budget cannot be resumed).
 The tables gather every finished run under ``--output``, so two processes given disjoint ``--tasks``
-(one per core) can share one output folder.
+(one per core) can share one output folder. ``--restore`` reports an earlier ``results.json``'s runs
+as finished (a fresh checkout adds runs to a published table); ``--versus`` sets every run beside
+the same run of another variant's ``results.json`` (e.g. other ``--peer-flags``). Both are refused
+where the file's protocol differs.
 """
 
 from __future__ import annotations
@@ -292,17 +295,14 @@ def run_dir_of(out: Path, group: str, model: str, seed: int) -> Path:
     return out / "runs" / group / f"{model.replace(' ', '_')}_seed{seed}"
 
 
-def restore(out: Path, results: Path, args) -> int:
-    """Writes the rows of an earlier comparison's ``results.json`` (e.g. the committed
-    ``benchmarks/results/policy_comparison.json``) under ``out`` as finished runs, where ``out`` has no
-    such run: a fresh checkout adds runs to a published table without redoing it. A restored run has no
-    checkpoints: it is reported as it was and never trained or evaluated again. Refused where the
-    file's protocol (``PROTOCOL``) differs from this comparison's. Returns the runs restored."""
+def same_protocol(results: Path, args, flag: str) -> dict:
+    """An earlier comparison's ``results.json``, refused (``SystemExit`` naming ``flag`` and every
+    setting that differs) where its protocol (``PROTOCOL``) is not this comparison's."""
     try:
         earlier = json.loads(results.read_text())
-        theirs, rows = earlier["args"], earlier["rows"]
+        theirs, _ = earlier["args"], earlier["rows"]  # both must be there
     except (OSError, ValueError, KeyError) as e:
-        raise SystemExit(f"--restore {results}: not a results.json of this benchmark ({e}).") from None
+        raise SystemExit(f"{flag} {results}: not a results.json of this benchmark ({e}).") from None
     differ = [
         f"{k} {theirs.get(k)} there, {getattr(args, k)} here"
         for k in PROTOCOL
@@ -310,9 +310,51 @@ def restore(out: Path, results: Path, args) -> int:
     ]
     if differ:
         raise SystemExit(
-            f"--restore {results}: its runs were made under another protocol ({'; '.join(differ)}); "
+            f"{flag} {results}: its runs were made under another protocol ({'; '.join(differ)}); "
             "pass the same settings, or another --output, so that one table holds one protocol."
         )
+    return earlier
+
+
+def versus_lines(other: Path, rows: list[dict], args) -> list[str]:
+    """Table lines: every run of this comparison beside the run of the same task, model, seed and
+    instruction in ``other`` (another variant's ``results.json`` under the same protocol, e.g. other
+    ``--peer-flags``), then both pooled over the runs they share."""
+    earlier = same_protocol(other, args, "--versus")
+    theirs = {(r["task"], r["model"], r["seed"], r["instruction"]): r for r in earlier["rows"]}
+    pairs = [
+        (r, theirs[k]) for r in rows if (k := (r["task"], r["model"], r["seed"], r["instruction"])) in theirs
+    ]
+    pct = lambda r: percent(r["success"], *r["ci95"])  # noqa: E731
+    lines = [
+        f"Against {other} (peer flags there: {' '.join(earlier['args'].get('peer_flags') or []) or 'none'}; "
+        f"here: {' '.join(args.peer_flags) or 'none'}):",
+        "",
+        "| task | model | seed | instruction | here | updates | there | updates | change (points) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r, t in pairs:
+        lines.append(
+            f"| {r['task']} | {r['model']} | {r['seed']} | {r['instruction']} | {pct(r)} | {r['updates']} "
+            f"| {pct(t)} | {t['updates']} | {100 * (r['success'] - t['success']):+.0f} |"
+        )
+    for model, instruction in dict.fromkeys((r["model"], r["instruction"]) for r, _ in pairs):
+        mine = [(r, t) for r, t in pairs if r["model"] == model and r["instruction"] == instruction]
+        here, there = pooled([r for r, _ in mine]), pooled([t for _, t in mine])
+        change = 100 * (here["success"] - there["success"])
+        lines.append(
+            f"| pooled ({len(mine)} runs) | {model} | | {instruction} | {pct(here)} | | {pct(there)} | | {change:+.0f} |"
+        )
+    return lines if pairs else []
+
+
+def restore(out: Path, results: Path, args) -> int:
+    """Writes the rows of an earlier comparison's ``results.json`` (e.g. the committed
+    ``benchmarks/results/policy_comparison.json``) under ``out`` as finished runs, where ``out`` has no
+    such run: a fresh checkout adds runs to a published table without redoing it. A restored run has no
+    checkpoints: it is reported as it was and never trained or evaluated again. Refused where the
+    file's protocol (``PROTOCOL``) differs from this comparison's. Returns the runs restored."""
+    rows = same_protocol(results, args, "--restore")["rows"]
     runs: dict[Path, list[dict]] = {}
     for r in rows:
         group = "mt10" if args.multitask else r["task"]
@@ -472,6 +514,13 @@ def main(argv: list[str] | None = None):
         default=None,
         help="an earlier results.json whose runs are reported as finished (not rerun) where --output lacks them",
     )
+    p.add_argument(
+        "--versus",
+        type=Path,
+        default=None,
+        help="another variant's results.json under the same protocol (e.g. other --peer-flags): "
+        "the report sets each run beside the same run there",
+    )
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)
     args.models = args.models or (["PatchWAM", "ACT"] if args.multitask else list(MODELS))
@@ -624,6 +673,8 @@ def write_results(out: Path, rows: list[dict], args) -> None:
                 "|---|---|---|---|---|---|---|",
                 *single,
             ]
+    if args.versus:
+        lines += ["", *versus_lines(args.versus, rows, args)]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     if any(len(r["curve"]) > 1 for r in rows):
         plot(out / "learning_curves.png", rows)

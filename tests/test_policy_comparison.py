@@ -293,3 +293,29 @@ def test_a_published_results_file_restores_its_runs_and_only_under_the_same_prot
     with pytest.raises(SystemExit, match=r"another protocol \(budget_minutes 0.5 there, 17.0 here\)"):
         run_comparison([*other, "--report-only"], monkeypatch, fake)
     assert not (tmp_path / "c" / "runs").exists()
+
+
+def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protocol(tmp_path, monkeypatch):
+    fake = FakeCLIs()
+    argv = ["--tasks", "reach-v3", "drawer-open-v3", "--models", "ACT", "--episodes", "1"]
+    argv += ["--image-size", "32", "--budget-minutes", "0.5", "--eval-episodes", "2"]
+    run_comparison(["--output", str(tmp_path / "base"), *argv], monkeypatch, fake)
+    base = tmp_path / "base.json"
+    published = json.loads((tmp_path / "base" / "results.json").read_text())
+    # reach-v3 there: 0 of 2; here (the fake): 1 of 2
+    reach = next(r for r in published["rows"] if r["task"] == "reach-v3")
+    reach |= {"success": 0.0, "ci95": list(policy_comparison.wilson_interval(0, 2))}
+    base.write_text(json.dumps(published))
+    variant = ["--output", str(tmp_path / "variant"), *argv, "--peer-flags", "act:--policy.dim_model=128"]
+    run_comparison([*variant, "--versus", str(base)], monkeypatch, fake)
+    assert any("--policy.dim_model=128" in a for a in fake.trained[-1][0])
+    md = (tmp_path / "variant" / "results.md").read_text()
+    assert "peer flags there: none; here: act:--policy.dim_model=128" in md
+    assert "| reach-v3 | ACT | 0 | own | 50% (9-91) | 200 | 0% (0-66) | 200 | +50 |" in md
+    assert "| drawer-open-v3 | ACT | 0 | own | 50% (9-91) | 200 | 50% (9-91) | 200 | +0 |" in md
+    assert "| pooled (2 runs) | ACT | | own | 50% (" in md and md.rstrip().endswith("| +25 |")
+    # another protocol is refused, naming what differs
+    with pytest.raises(SystemExit, match=r"--versus .*another protocol \(eval_episodes 2 there, 4 here\)"):
+        run_comparison(
+            [*variant, "--eval-episodes", "4", "--versus", str(base), "--report-only"], monkeypatch, fake
+        )
