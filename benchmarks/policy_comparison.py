@@ -244,6 +244,11 @@ def percent(success: float, lo: float, hi: float) -> str:
     return f"{100 * success:.0f}% ({100 * lo:.0f}-{100 * hi:.0f})"
 
 
+def pct(row: dict) -> str:
+    """A result row's success and interval as the tables write them."""
+    return percent(row["success"], *row["ci95"])
+
+
 def single_task_rows(single: Path, rows: list[dict], episodes: int) -> list[str]:
     """Table lines: each multi-task model's success on a task beside the single-task runs of the same
     model on that task under ``single`` (another comparison's ``--output``), on the same first
@@ -258,7 +263,7 @@ def single_task_rows(single: Path, rows: list[dict], episodes: int) -> list[str]
             if p is not None:
                 interval = wilson_interval(p * episodes, episodes)
                 lines.append(
-                    f"| {r['task']} | {r['model']} | {percent(r['success'], *r['ci95'])} | {r['updates']} "
+                    f"| {r['task']} | {r['model']} | {pct(r)} | {r['updates']} "
                     f"| {mine['seed']} | {percent(p, *interval)} | {mine['updates']} |"
                 )
     return lines
@@ -325,7 +330,6 @@ def versus_lines(other: Path, rows: list[dict], args) -> list[str]:
     pairs = [
         (r, theirs[k]) for r in rows if (k := (r["task"], r["model"], r["seed"], r["instruction"])) in theirs
     ]
-    pct = lambda r: percent(r["success"], *r["ci95"])  # noqa: E731
     lines = [
         f"Against {other} (peer flags there: {' '.join(earlier['args'].get('peer_flags') or []) or 'none'}; "
         f"here: {' '.join(args.peer_flags) or 'none'}):",
@@ -601,7 +605,6 @@ def write_results(out: Path, rows: list[dict], args) -> None:
             default=str,
         )
     )
-    pct = lambda r: percent(r["success"], *r["ci95"])  # noqa: E731
     lines = [
         f"{args.budget_minutes} min of wall clock per training on one core, batch {args.batch_size}; "
         f"{args.eval_episodes} evaluation episodes per task from seed {args.eval_seed}; 95% Wilson intervals",
