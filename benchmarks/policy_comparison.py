@@ -326,10 +326,9 @@ def versus_lines(other: Path, rows: list[dict], args) -> list[str]:
     instruction in ``other`` (another variant's ``results.json`` under the same protocol, e.g. other
     ``--peer-flags``), then both pooled over the runs they share."""
     earlier = same_protocol(other, args, "--versus")
-    theirs = {(r["task"], r["model"], r["seed"], r["instruction"]): r for r in earlier["rows"]}
-    pairs = [
-        (r, theirs[k]) for r in rows if (k := (r["task"], r["model"], r["seed"], r["instruction"])) in theirs
-    ]
+    run = lambda r: (r["task"], r["model"], r["seed"], r["instruction"])  # noqa: E731
+    theirs = {run(r): r for r in earlier["rows"]}
+    pairs = [(r, theirs[run(r)]) for r in rows if run(r) in theirs]
     lines = [
         f"Against {other} (peer flags there: {' '.join(earlier['args'].get('peer_flags') or []) or 'none'}; "
         f"here: {' '.join(args.peer_flags) or 'none'}):",
@@ -531,6 +530,8 @@ def main(argv: list[str] | None = None):
     default_out = "outputs/policy_comparison" + ("_mt10" if args.multitask else "")
     out = (args.output or Path(default_out)).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    if args.versus:  # refused now, not after the first training
+        same_protocol(args.versus, args, "--versus")
     if args.restore:
         print(f"Restored {restore(out, args.restore, args)} finished runs from {args.restore}", flush=True)
     if args.report_only:  # the tables of the finished runs (latencies measured where missing)
