@@ -129,7 +129,9 @@ class PatchWAMConfig(PreTrainedConfig):
             float32 (master weights, so that small AdamW updates are not rounded away) and every
             forward pass and sampling call runs under autocast to this dtype. The paper preset's
             bfloat16 is thus bf16 mixed precision (as accelerate's ``--mixed_precision=bf16``);
-            the paper does not say how its weights were kept.
+            the paper does not say how its weights were kept. The CPU presets keep float32; on a
+            CPU with AMX, bfloat16 trained 1.2-1.3x more updates in the same time at no measured
+            loss of success (``benchmarks/RESULTS.md``, "bf16 as the candidate default").
 
     Every numeric field is checked when the config is built (at parse time), naming its flag.
 
