@@ -3,6 +3,13 @@
 #     --config_path=configs/paper_libero.json --output_dir=outputs/patchwam_libero
 # Parameters, gradients and AdamW states are sharded over the processes (FULL_SHARD), one FSDP unit per
 # FLUX.2 block; compute in bf16 with fp32 master weights; checkpoints are gathered into one file.
+# Precision: lerobot-train sets accelerate's mixed precision from the policy's `dtype` (the paper
+# preset's bfloat16), and accelerate turns it into FSDP's MixedPrecision(param, reduce, buffer = bf16)
+# with the batch cast to bf16; no key of this file sets the reduce dtype. The policy therefore sets
+# FSDP's policy itself when lerobot-train builds it (lerobot_patchwam/distributed.py): weights are
+# gathered in bf16, gradients reduce-scattered in fp32, buffers kept in fp32 and the batch left uncast
+# (the policy computes under its own autocast, with sigma and the targets in fp32). The line
+# "FSDP: weights gathered in torch.bfloat16, gradients reduced in torch.float32" in the log says so.
 compute_environment: LOCAL_MACHINE
 distributed_type: FSDP
 mixed_precision: bf16

@@ -95,3 +95,42 @@ def test_the_future_frame_loss_is_masked_where_lerobot_pads_the_target(tmp_path)
     assert info2["loss_x"] == info["loss_x"]
     batch[CAM][1, 1] = 1 - batch[CAM][1, 1]  # the real target of sample 1 does
     assert loss_of(batch)[1]["loss_x"] != info["loss_x"]
+
+
+def test_the_future_frame_mask_survives_a_rename_map(tmp_path):
+    # LeRobot's rename step renames the cameras but not their pad flags: the flags keep the dataset's
+    # names, and the state's flag tells as well (every observation is loaded at [0, H])
+    from lerobot.processor import RenameObservationsProcessorStep
+    from lerobot.processor.converters import batch_to_transition, transition_to_batch
+
+    cfg = tiny_config()
+    root = make_dataset(tmp_path / "data", lengths=[20], cam="cam_high")
+    item = open_dataset(root, "local/tiny", policy_config=cfg)[10]
+    rename = RenameObservationsProcessorStep({"observation.images.cam_high": CAM})
+    renamed = transition_to_batch(rename(batch_to_transition(item)))
+    assert CAM in renamed and f"{CAM}_is_pad" not in renamed
+    assert renamed["observation.images.cam_high_is_pad"].tolist() == [False, True]
+
+    policy = tiny_policy()
+    policy.model.velocity = zero_velocity
+    for key in ("observation.images.cam_high_is_pad", "observation.state_is_pad"):  # either flag alone
+        batch = {**training_batch(), key: torch.tensor([[False, True], [False, False]])}
+
+        def loss_x(b):
+            torch.manual_seed(3)
+            return policy.forward(b)[1]["loss_x"]
+
+        before = loss_x(batch)
+        changed = {**batch, CAM: batch[CAM].clone()}
+        changed[CAM][0, 1] = 1 - changed[CAM][0, 1]  # the padded target of sample 0 changes nothing
+        assert loss_x(changed) == before
+        changed[CAM][1, 1] = 1 - changed[CAM][1, 1]
+        assert loss_x(changed) != before
+
+
+def test_a_batch_without_pad_flags_says_so_once(caplog):
+    policy = tiny_policy()
+    with caplog.at_level(logging.WARNING):
+        policy.forward(training_batch())
+        policy.forward(training_batch())
+    assert sum("no `observation.*_is_pad` flags" in r.message for r in caplog.records) == 1

@@ -85,7 +85,7 @@ def test_future_frame_and_actions_do_not_see_each_other():
 
 def test_training_draws_independent_noise_levels_and_trains_the_expert():
     policy = dual_policy()
-    sx, su = policy.model.noise_levels(512, "cpu")
+    sx, su = policy.model.noise_levels(512, torch.Generator().manual_seed(0))
     assert (sx - su).abs().mean() > 0.05
     loss, info = policy.forward(training_batch())
     loss.backward()

@@ -1,5 +1,7 @@
 """Multi-process training through LeRobot's accelerate path with the project's FSDP configuration,
-at tiny scale on the CPU: two processes shard the model, and the checkpoint they save is whole."""
+at tiny scale on the CPU: two processes train, and the checkpoint they save is whole. On CPUs
+accelerate runs the processes as DDP over gloo whatever the file's ``distributed_type`` (it shards
+with FSDP on GPUs only), so this checks the launch path and the checkpoint, not the sharding."""
 
 from pathlib import Path
 

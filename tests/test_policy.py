@@ -319,3 +319,29 @@ def test_bf16_training_keeps_fp32_master_weights_that_small_updates_still_move()
     with policy.compute_precision():
         out = policy.model.backbone.transformer.x_embedder(torch.randn(2, 192))
     assert out.dtype == torch.bfloat16
+
+
+@pytest.mark.parametrize("codec", ["patch", "learned_linear", "pca"])
+def test_bf16_autocast_leaves_tokens_noise_and_targets_in_fp32(codec, tmp_path):
+    # with the network replaced by a zero velocity, the loss is the regression targets' size alone:
+    # it must not depend on the compute dtype (Eq. 8, 10)
+    overrides = {"interface": "learned_linear"} if codec == "learned_linear" else {}
+    if codec == "pca":
+        from helpers import make_dataset
+
+        from lerobot_patchwam.commands.fit_codec import fit_codec
+
+        fit_codec(make_dataset(tmp_path / "data"), tmp_path / "codec", token_dim=24)
+        overrides = {"image_codec": "pca", "vae_path": str(tmp_path / "codec")}
+    policy = tiny_policy(**overrides)
+    policy.model.velocity = zero_velocity
+
+    def terms(dtype):
+        policy.config.dtype = dtype
+        torch.manual_seed(0)
+        return policy.forward(training_batch())[1]
+
+    fp32, bf16 = terms("float32"), terms("bfloat16")
+    assert fp32.keys() == bf16.keys()
+    for name in fp32:
+        assert bf16[name] == pytest.approx(fp32[name], rel=1e-6), name

@@ -50,3 +50,22 @@ def test_patchwam_train_trains_on_one_window_start_in_n(tmp_path):
         "lerobot-train", *tiny_train_args(data, tmp_path / "plain", "--policy.window_stride=4"), check=False
     )
     assert plain.returncode != 0 and "patchwam-train" in plain.output
+
+
+def test_a_stride_is_refused_when_lerobot_train_resumes_or_fine_tunes_and_ignored_by_evaluation(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    i, o = policy_features()
+    config = PatchWAMConfig(
+        preset="tiny", input_features=i, output_features=o, device="cpu", window_stride=4, push_to_hub=False
+    )
+    with strided_windows(4):
+        torch.manual_seed(0)
+        PatchWAMPolicy(config).save_pretrained(tmp_path / "ckpt")
+    meta = LeRobotDatasetMetadata("local/tiny", root=make_dataset(tmp_path / "data", episodes=1, length=20))
+    # lerobot-train --resume / --policy.path: a checkpoint loaded with the dataset's metadata
+    with pytest.raises(ConfigError, match="patchwam-train"):
+        PatchWAMPolicy.from_pretrained(tmp_path / "ckpt", config=config, dataset_meta=meta)
+    with strided_windows(4):
+        PatchWAMPolicy.from_pretrained(tmp_path / "ckpt", config=config, dataset_meta=meta)
+    PatchWAMPolicy.from_pretrained(tmp_path / "ckpt")  # lerobot-eval

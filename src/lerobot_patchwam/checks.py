@@ -3,7 +3,8 @@
 - :func:`check_training_data`: before the first update, the dataset's statistics must be finite
   (naming the feature and the episodes that are not), and episodes shorter than the window are
   reported.
-- :func:`check_finite_loss`: a non-finite loss stops training before anything is saved.
+- :func:`check_finite_loss`: a non-finite loss stops training, on every process, before anything
+  is saved.
 - :func:`check_finite_weights`: a policy whose weights are not finite is never saved.
 
 They need only what LeRobot hands the policy (its dataset metadata, the loss, the state dict), so
@@ -13,7 +14,6 @@ the model imports no dataset I/O.
 from __future__ import annotations
 
 import logging
-import math
 from pathlib import Path
 
 import numpy as np
@@ -92,16 +92,37 @@ def check_training_data(dataset_meta, config) -> None:
         )
 
 
-def check_finite_loss(loss: torch.Tensor, info: dict[str, float]) -> None:
-    """Stop training on a non-finite loss: raised from ``forward``, before the update and any save."""
-    value = loss.detach().float().item()
-    if not math.isfinite(value):
-        terms = ", ".join(f"{k}={v:.4g}" for k, v in info.items())
+def check_finite_loss(
+    loss: torch.Tensor, terms: dict[str, torch.Tensor], agree: bool = True
+) -> dict[str, float]:
+    """Stop training on a non-finite loss, on every process at once; returns the terms as floats.
+
+    Called from ``forward`` in training, before the update and any save. The loss and its terms
+    reach the host in one copy, the one LeRobot's log needs anyway (its metrics take floats), so the
+    check adds no synchronisation of its own; under ``accelerate launch`` the processes agree on
+    the flag first (:func:`~lerobot_patchwam.distributed.any_process`), so that all of them stop
+    and none is left waiting for the others in the next collective.
+    """
+    from .distributed import any_process
+
+    values = torch.stack([loss.detach().float(), *(t.detach().float() for t in terms.values())])
+    local = ~torch.isfinite(values[0])
+    stop = any_process(local) if agree else local  # `agree`: training (LeRobot's eval loss: local)
+    host = values.tolist()
+    info = dict(zip(terms, host[1:]))
+    if bool(stop):
+        described = ", ".join(f"{k}={v:.4g}" for k, v in info.items())
+        where = (
+            f"The training loss is {host[0]} ({described})"
+            if bool(local)
+            else "The training loss is not finite on another process"
+        )
         raise FloatingPointError(
-            f"The training loss is {value} ({terms}); training stops here so that no checkpoint with "
+            f"{where}; training stops here, on every process, so that no checkpoint with "
             "non-finite weights is saved. Check the dataset for NaN or infinite states and actions, "
             "or lower the learning rate (`--policy.optimizer_lr`)."
         )
+    return info
 
 
 def check_finite_weights(state_dict: dict[str, torch.Tensor], where: str | Path) -> None:

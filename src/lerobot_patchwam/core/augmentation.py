@@ -112,20 +112,22 @@ def draw_parameters(
 ) -> dict[str, Tensor]:
     """One draw of every parameter: CPU tensors of shape (B, V, ...), alike across views unless the
     recipe draws per view. ``augmented`` (B, V) says which samples are augmented at all; ``colour``,
-    ``noise``, ``blur``, ``adain`` and ``fft`` which parts apply."""
+    ``noise``, ``blur``, ``adain`` and ``fft`` which parts apply. The draws come from ``generator``
+    (on its device), or from the global CPU generator."""
     B, V = batch_size, num_views
     n = V if recipe.per_view else 1
+    device = generator.device if generator is not None else None
 
     def uniform(low: float, high: float, *shape: int) -> Tensor:
-        u = torch.rand(B, n, *shape, generator=generator)
+        u = torch.rand(B, n, *shape, generator=generator, device=device).cpu()
         return (low + (high - low) * u).expand(B, V, *shape)
 
     def chance(p: float) -> Tensor:
         return uniform(0.0, 1.0) < p
 
-    augmented = (torch.rand(B, 1, generator=generator) < recipe.p).expand(B, V)
+    augmented = (torch.rand(B, 1, generator=generator, device=device).cpu() < recipe.p).expand(B, V)
     if recipe.colour_or_noise:  # 0: colour, 1: noise, 2: both
-        mode = torch.randint(0, 3, (B, n), generator=generator).expand(B, V)
+        mode = torch.randint(0, 3, (B, n), generator=generator, device=device).cpu().expand(B, V)
         colour, noise = mode != 1, mode != 0
     else:
         colour = noise = torch.ones(B, V, dtype=torch.bool)
@@ -172,12 +174,14 @@ def augment_cameras(
     out = {key: images[key].clone() for key in keys}
     for b in torch.nonzero(params["augmented"][:, 0]).flatten().tolist():
         for v, key in enumerate(keys):
-            out[key][b] = augment_window(images[key][b], {n: values[n][b][v] for n in values}, recipe)
+            q = {n: values[n][b][v] for n in values}
+            out[key][b] = augment_window(images[key][b], q, recipe, generator)
     return out
 
 
-def augment_window(x: Tensor, q: dict, recipe: Recipe) -> Tensor:
-    """Apply one parameter draw ``q`` (see :func:`draw_parameters`) to the frames ``x`` (T, 3, h, w)."""
+def augment_window(x: Tensor, q: dict, recipe: Recipe, generator: torch.Generator | None = None) -> Tensor:
+    """Apply one parameter draw ``q`` (see :func:`draw_parameters`) to the frames ``x`` (T, 3, h, w);
+    the pixel noise comes from ``generator`` (on ``x``'s device), or from the global generator."""
     h, w = x.shape[-2:]
     if q["crop_h"] < 1 or q["crop_w"] < 1:
         ch, cw = max(1, round(h * q["crop_h"])), max(1, round(w * q["crop_w"]))
@@ -198,7 +202,8 @@ def augment_window(x: Tensor, q: dict, recipe: Recipe) -> Tensor:
         k = min(2 * math.ceil(3 * sigma) + 1, (min(h, w) - 1) // 2 * 2 + 1)
         x = TF.gaussian_blur(x, [k, k], [sigma, sigma])
     if q["noise"]:
-        x = TF.gaussian_noise(x, sigma=recipe.noise)
+        noise = torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+        x = (x + recipe.noise * noise).clamp(0, 1)  # torchvision's gaussian_noise, from `generator`
     if q["adain"]:
         x = adain(x, q["adain_mean"], q["adain_std"], q["adain_strength"])
     if q["fft"]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import logging
 from collections import deque
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from ..core.flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, 
 from ..core.image_codecs import PCAPatchCodec, build_image_codec
 from ..core.layout import SequenceLayout
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
+from ..distributed import reduce_gradients_in_fp32, step_generator
 from ..hub import check_push, failed_push
 from ..model_card import model_card, training_command
 from ..presets import TORCH_DTYPES
@@ -59,6 +61,11 @@ def _hub_kwargs(kwargs: dict) -> dict:
         "revision",
     )
     return {k: kwargs[k] for k in keys if k in kwargs}
+
+
+def full_precision(t: Tensor):
+    """Autocast off on ``t``'s device: codecs, noise and targets stay float32 under bf16 autocast."""
+    return torch.autocast(t.device.type, enabled=False)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,9 +142,9 @@ class PatchWAMModel(nn.Module):
     def decode_actions(self, u: Tensor) -> Tensor:
         return self.codec.decode(u)  # D_E(u)
 
-    def noise_levels(self, batch_size: int, device) -> tuple[Tensor, Tensor]:
+    def noise_levels(self, batch_size: int, generator: torch.Generator) -> tuple[Tensor, Tensor]:
         """One sigma per sample, shared by the future frame and the actions (Eq. 8)."""
-        sigma = sample_sigma(batch_size, self.config.time_shift, device=device)
+        sigma = sample_sigma(batch_size, self.config.time_shift, generator.device, generator)
         return sigma, sigma
 
     def velocity(
@@ -190,16 +197,23 @@ class PatchWAMModel(nn.Module):
         actions: Tensor,
         action_is_pad: Tensor,
         future_is_pad: Tensor | None = None,
-    ) -> tuple[Tensor, dict[str, float]]:
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, dict[str, Tensor]]:
         """Eq. 10: ``E[w(sigma)(lambda_x MSE(v_x, eps_x - x0) + lambda_u MSE_valid(v_u, eps_u - u0))]``.
 
         ``future_is_pad`` (B,) marks windows whose future frame lies past the episode end (LeRobot
         repeats the last frame there): their future-frame term is dropped, as padded actions are.
+        The tokens, the noise and the regression targets are float32 whatever the autocast (Eq. 8,
+        10); only the network runs in the compute dtype. ``generator`` draws sigma and the noise
+        (the policy passes one that differs between processes). Returns the loss and its terms as
+        0-d tensors.
         """
-        u0 = self.encode_actions(actions)
-        x0 = self.future_target(x0, x_ref)
-        sigma_x, sigma_u = self.noise_levels(x0.shape[0], x0.device)
-        eps_x, eps_u = torch.randn_like(x0), torch.randn_like(u0)
+        generator = generator or step_generator(x0.device)
+        with full_precision(x0):
+            u0 = self.encode_actions(actions.float()).float()
+        x0 = self.future_target(x0.float(), x_ref.float())
+        sigma_x, sigma_u = self.noise_levels(x0.shape[0], generator)
+        eps_x, eps_u = (torch.randn(t.shape, device=t.device, generator=generator) for t in (x0, u0))
         v_x, v_u = self.velocity(
             text_block,
             mask,
@@ -217,17 +231,19 @@ class PatchWAMModel(nn.Module):
         loss = (
             c.loss_weight_future * w(sigma_x) * loss_x + c.loss_weight_action * w(sigma_u) * loss_u
         ).mean()
-        info = {
-            "loss_x": (loss_x.sum() / has_future.sum().clamp(min=1)).item(),  # over real future frames
-            "loss_u": loss_u.mean().item(),
+        terms = {
+            "loss_x": loss_x.sum() / has_future.sum().clamp(min=1),  # over real future frames
+            "loss_u": loss_u.mean(),
         }
         if isinstance(getattr(self, "codec", None), LearnedLinearCodec):
             # The flow loss lives in token space and never reaches a learned decoder; the paper does
             # not say how its decoder is trained, so it regresses D(E(a)) onto a (zero at init).
-            loss_recon = token_mse(self.codec.decode(u0), actions, valid=~action_is_pad).mean()
+            with full_precision(u0):
+                decoded = self.codec.decode(u0)
+            loss_recon = token_mse(decoded, actions, valid=~action_is_pad).mean()
             loss = loss + c.loss_weight_action * loss_recon
-            info["loss_recon"] = loss_recon.item()
-        return loss, info
+            terms["loss_recon"] = loss_recon
+        return loss, terms
 
     def _initial_noise(
         self, x_ref: Tensor, noise: Tensor | None, shapes: list[tuple[int, ...]]
@@ -253,7 +269,9 @@ class PatchWAMModel(nn.Module):
         else:  # the paper's: all tokens at every step, the prefix modulated with the current sigma
             velocity = lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma, sigma)  # noqa: E731
         x, u = euler_solve(velocity, [x, u], num_steps, self.config.time_shift)
-        return self.decode_actions(u), self.future_tokens(x, x_ref)
+        with full_precision(u):
+            actions = self.decode_actions(u.float())
+        return actions, self.future_tokens(x, x_ref)
 
     def future_target(self, x0: Tensor, x_ref: Tensor) -> Tensor:
         """What is denoised for the future frame: its tokens, or their change (``future_residual``), scaled."""
@@ -285,19 +303,18 @@ class PatchWAMPolicy(PreTrainedPolicy):
                 "`--policy.path` picks by itself."
             )
         config.validate_features()
-        if (
-            config.window_stride > 1
-            and not _LOADING_CHECKPOINT.get()
-            and active_window_stride() != config.window_stride
-        ):
+        training = dataset_meta is not None or not _LOADING_CHECKPOINT.get()  # not lerobot-eval
+        if training and config.window_stride > 1 and active_window_stride() != config.window_stride:
             raise ConfigError(
                 f"`--policy.window_stride={config.window_stride}` keeps one window start in "
                 f"{config.window_stride}, which lerobot-train's sampler cannot do: train with `patchwam-train` "
-                "(the same flags; lerobot-train with a strided sampler), or set `--policy.window_stride=1`."
+                "(the same flags, `--resume` and `--policy.path` included; lerobot-train with a strided "
+                "sampler), or set `--policy.window_stride=1`."
             )
         if dataset_meta is not None:  # lerobot-train builds the policy from its dataset's metadata
             check_training_data(dataset_meta, config)
             check_push(config)
+            reduce_gradients_in_fp32()
         self._dataset_meta = dataset_meta  # for the model card
         action_dim = config.action_feature.shape[0]
         image_codec = build_image_codec(config, _CHECKPOINT_CODEC.get())
@@ -323,6 +340,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
             config, transformer, layout, config.robot_state_feature.shape[0], action_dim
         )
         self._blocks_compiled = False
+        self._warned_no_pad_flags = False
         self.reset()
 
     @classmethod
@@ -388,14 +406,19 @@ class PatchWAMPolicy(PreTrainedPolicy):
         c = self.config
         return compose_cameras(images, c.resolved_camera_layout, c.image_size, c.camera_row_heights)
 
-    def _augment(self, batch: dict) -> dict:
+    def _augment(self, batch: dict, generator: torch.Generator) -> dict:
         """The batch with its camera windows augmented (paper Appendix E; ``core/augmentation.py``):
         each camera resized to its cell, both frames transformed alike."""
         c = self.config
         cells = resize_to_cells(
             {k: batch[k] for k in c.camera_keys}, c.resolved_camera_layout, c.image_size, c.camera_row_heights
         )
-        return {**batch, **augment_cameras(cells, RECIPES[c.augmentation])}
+        return {**batch, **augment_cameras(cells, RECIPES[c.augmentation], generator)}
+
+    def _encode_frame(self, images: Tensor) -> Tensor:
+        """Frame tokens in float32 (the targets and ``x_ref``), whatever the autocast."""
+        with torch.no_grad(), full_precision(images):
+            return self.image_codec.encode(images).float()
 
     def _has_time_axis(self, batch: dict) -> bool:
         return batch[self.config.camera_keys[0]].ndim == 5
@@ -414,9 +437,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
         text_block = self.model.text_block(feats, lengths, state)
         mask = self.layout.attention_mask(lengths)
         current = self._compose(batch, 0 if timed else None)
-        with torch.no_grad():
-            x_ref = self.image_codec.encode(current)
-        return text_block, mask, x_ref, current
+        return text_block, mask, self._encode_frame(current), current
 
     # ---- LeRobot interface -------------------------------------------------------------------
     def get_optim_params(self) -> list[nn.Parameter]:
@@ -443,25 +464,39 @@ class PatchWAMPolicy(PreTrainedPolicy):
                 "Training needs each camera at two times (the current frame and the frame H steps ahead): "
                 "load the dataset with this config's `observation_delta_indices`, as lerobot-train does."
             )
+        generator = step_generator(batch[OBS_STATE].device)  # differs between processes
         if self.training and self.config.augmentation:
-            batch = self._augment(batch)
+            batch = self._augment(batch, generator)
         text_block, mask, x_ref, _ = self._prefix(batch)
-        with torch.no_grad():
-            x0 = self.image_codec.encode(self._compose(batch, -1))
+        x0 = self._encode_frame(self._compose(batch, -1))
         actions = batch[ACTION]
         pad = batch.get("action_is_pad")
         if pad is None:
             pad = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
-        loss, info = self.model.loss(
-            text_block, mask, x_ref, x0, actions.float(), pad, self._future_is_pad(batch)
+        loss, terms = self.model.loss(
+            text_block, mask, x_ref, x0, actions, pad, self._future_is_pad(batch), generator
         )
-        check_finite_loss(loss, info)
-        return loss, info
+        return loss, check_finite_loss(loss, terms, agree=self.training)
 
     def _future_is_pad(self, batch: dict) -> Tensor | None:
-        """(B,) True where a camera's frame H steps ahead is padding (past the episode end)."""
-        flags = [batch[f"{k}_is_pad"][:, -1] for k in self.config.camera_keys if f"{k}_is_pad" in batch]
-        return torch.stack(flags).any(dim=0) if flags else None
+        """(B,) True where the frame H steps ahead is padding (past the episode end).
+
+        Every observation is loaded at the same deltas ``[0, H]``, so any observation's pad flag
+        tells. All of them are read, not the cameras' under the policy's names: LeRobot's
+        ``--rename_map`` renames the observations but not their ``*_is_pad`` flags. A batch without
+        any flag (built by hand) trains every future frame, and says so once.
+        """
+        flags = [v[:, -1] for k, v in batch.items() if k.startswith("observation.") and k.endswith("_is_pad")]
+        if flags:
+            return torch.stack(flags).any(dim=0)
+        if not self._warned_no_pad_flags:
+            self._warned_no_pad_flags = True
+            logging.warning(
+                "The training batch has no `observation.*_is_pad` flags (LeRobot's dataset adds them): "
+                "no future frame is masked as padding, so windows past an episode's end train on its "
+                "repeated last frame."
+            )
+        return None
 
     def compiled_sampling(self):
         """``compile_sampler``: the backbone's blocks compiled in place (once), and a recompile limit

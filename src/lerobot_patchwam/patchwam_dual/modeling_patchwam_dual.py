@@ -38,10 +38,10 @@ class PatchWAMDualModel(PatchWAMModel):
     def decode_actions(self, u: Tensor) -> Tensor:
         return u
 
-    def noise_levels(self, batch_size: int, device) -> tuple[Tensor, Tensor]:
+    def noise_levels(self, batch_size: int, generator: torch.Generator) -> tuple[Tensor, Tensor]:
         """Independent noise levels for the future frame and the actions (same shifted law)."""
-        s = self.config.time_shift
-        return sample_sigma(batch_size, s, device=device), sample_sigma(batch_size, s, device=device)
+        s, device = self.config.time_shift, generator.device
+        return sample_sigma(batch_size, s, device, generator), sample_sigma(batch_size, s, device, generator)
 
     def _action_rotary(self) -> tuple[Tensor, Tensor]:
         return self.backbone.transformer.pos_embed(self.action_ids)
