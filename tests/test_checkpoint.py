@@ -2,6 +2,7 @@
 environment or a codec they were not trained with."""
 
 import json
+import shutil
 
 import pytest
 import torch
@@ -106,10 +107,9 @@ def test_the_pca_codec_travels_with_the_checkpoint_and_another_one_is_refused(tm
     loaded = PatchWAMPolicy.from_pretrained(tmp_path / "ckpt")
     torch.testing.assert_close(loaded.predict_action_chunk(obs, noise=noise), expected)
 
-    # without its codec (a checkpoint from before they were bundled), the refitted one is refused
-    for f in (tmp_path / "ckpt" / "image_codec").iterdir():
-        f.unlink()
-    (tmp_path / "ckpt" / "image_codec").rmdir()
+    # another codec in the checkpoint's folder is refused
+    shutil.rmtree(tmp_path / "ckpt" / "image_codec")
+    shutil.copytree(tmp_path / "codec", tmp_path / "ckpt" / "image_codec")
     with pytest.raises(ValueError, match=r"not the one this policy was trained with \(fingerprint "):
         PatchWAMPolicy.from_pretrained(tmp_path / "ckpt")
 
@@ -146,3 +146,28 @@ def test_an_env_camera_of_another_name_gets_the_rename_map_that_fits(tmp_path):
         ValueError, match=r"""--rename_map='\{"observation.image": "observation.images.top"\}'"""
     ):
         pre(obs)
+
+
+def test_a_checkpoint_missing_or_damaging_its_codec_folder_is_named_before_any_refit(tmp_path):
+    fit_codec(make_dataset(tmp_path / "data"), tmp_path / "codec", token_dim=24)
+    tiny_policy(image_codec="pca", vae_path=str(tmp_path / "codec")).save_pretrained(tmp_path / "ckpt")
+    folder = tmp_path / "ckpt" / "image_codec"
+    weights = folder / "diffusion_pytorch_model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])  # an interrupted copy
+    with pytest.raises(OSError, match=r"image_codec.*folder is incomplete or damaged") as damaged:
+        PatchWAMPolicy.from_pretrained(tmp_path / "ckpt")
+    assert "patchwam-fit-codec" not in str(damaged.value)
+    weights.unlink()
+    with pytest.raises(FileNotFoundError, match=r"has no complete `image_codec/` folder") as missing:
+        PatchWAMPolicy.from_pretrained(tmp_path / "ckpt")
+    assert "fit-codec" not in str(missing.value) and "--force-download" in str(missing.value)
+
+
+def test_a_relative_codec_folder_means_the_training_runs_wherever_the_checkpoint_loads(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    fit_codec(make_dataset(tmp_path / "data"), tmp_path / "codec", token_dim=24)
+    policy = tiny_policy(image_codec="pca", vae_path="codec")
+    assert policy.config.vae_path == str(tmp_path / "codec")
+    policy.save_pretrained(tmp_path / "ckpt")
+    monkeypatch.chdir(tmp_path / "data")
+    assert PatchWAMPolicy.from_pretrained(tmp_path / "ckpt").config.vae_path == str(tmp_path / "codec")

@@ -5,6 +5,8 @@ the code at commit 7576c00, before the package moved to LeRobot's folder-per-pol
 holds the chunk that code predicted for a fixed observation and fixed noise.
 """
 
+import json
+import logging
 from pathlib import Path
 
 import pytest
@@ -34,3 +36,28 @@ def test_checkpoint_saved_before_the_layout_move_predicts_the_same_chunk(policy_
     }
     chunk = post(policy.predict_action_chunk(pre(obs), noise=expected["noise"]))
     torch.testing.assert_close(chunk, expected["chunk"], rtol=1e-4, atol=1e-5)
+
+
+def test_a_dual_checkpoint_saved_before_its_prefix_was_trained_clean_is_told_apart(tmp_path, caplog):
+    path = FIXTURES / "patchwam_dual_tiny_7576c00"
+    assert "prefix_conditioning" not in json.loads((path / "config.json").read_text())  # the old format
+    with caplog.at_level(logging.WARNING):
+        policy = get_policy_class("patchwam_dual").from_pretrained(path)
+    assert policy.config.legacy_noisy_prefix
+    assert sum("legacy_noisy_prefix=true" in r.message for r in caplog.records) == 1
+    policy.save_pretrained(tmp_path / "resaved")  # still marked after a save
+    assert json.loads((tmp_path / "resaved" / "config.json").read_text())["legacy_noisy_prefix"] is True
+    assert get_policy_class("patchwam_dual").from_pretrained(tmp_path / "resaved").config.legacy_noisy_prefix
+
+    # a checkpoint of today's format is not marked
+    fresh = get_policy_class("patchwam_dual")(PreTrainedConfig.from_pretrained(path))
+    fresh.config.legacy_noisy_prefix = False
+    fresh.save_pretrained(tmp_path / "fresh")
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        assert (
+            not get_policy_class("patchwam_dual")
+            .from_pretrained(tmp_path / "fresh")
+            .config.legacy_noisy_prefix
+        )
+    assert not any("legacy_noisy_prefix" in r.message for r in caplog.records)

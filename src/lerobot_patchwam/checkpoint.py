@@ -14,6 +14,7 @@ a key of the policy and the reverse; a mismatch names the keys instead of leavin
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -92,6 +93,28 @@ def check_features_match(saved, config, source: str) -> None:
             )
 
 
+def _checkpoint_file(pretrained: str | Path, name: str, **hub_kwargs) -> Path | None:
+    """A file of a checkpoint (a local folder, or a Hub repository through its cache), or ``None``."""
+    if os.path.isdir(pretrained):
+        path = Path(pretrained) / name
+        return path if path.is_file() else None
+    from huggingface_hub import hf_hub_download
+    from huggingface_hub.errors import EntryNotFoundError, LocalEntryNotFoundError
+
+    keys = ("revision", "cache_dir", "force_download", "proxies", "token", "local_files_only")
+    kwargs = {k: hub_kwargs[k] for k in keys if hub_kwargs.get(k) is not None}
+    try:
+        return Path(hf_hub_download(str(pretrained), name, **kwargs))
+    except (EntryNotFoundError, LocalEntryNotFoundError):
+        return None
+
+
+def saved_config_keys(pretrained: str | Path, **hub_kwargs) -> set[str]:
+    """The fields written in a checkpoint's ``config.json`` (a field added later is absent there)."""
+    path = _checkpoint_file(pretrained, "config.json", **hub_kwargs)
+    return set(json.loads(path.read_text())) if path is not None else set()
+
+
 def save_codec(codec, save_directory: Path) -> None:
     """The fitted frame codec beside the weights (pushed with them: ``*.json``, ``*.safetensors``)."""
     codec.save_pretrained(save_directory / CODEC_FOLDER)
@@ -99,19 +122,6 @@ def save_codec(codec, save_directory: Path) -> None:
 
 def bundled_codec(pretrained: str | Path, **hub_kwargs) -> str | None:
     """The folder of the codec saved with a checkpoint (a local folder, or a Hub repository through
-    its cache), or ``None`` for a checkpoint saved before codecs were bundled."""
-    if os.path.isdir(pretrained):
-        folder = Path(pretrained) / CODEC_FOLDER
-        return str(folder) if (folder / _CODEC_FILES[0]).is_file() else None
-    from huggingface_hub import hf_hub_download
-    from huggingface_hub.errors import EntryNotFoundError, LocalEntryNotFoundError
-
-    keys = ("revision", "cache_dir", "force_download", "proxies", "token", "local_files_only")
-    kwargs = {k: hub_kwargs[k] for k in keys if hub_kwargs.get(k) is not None}
-    try:
-        files = [
-            hf_hub_download(str(pretrained), f"{CODEC_FOLDER}/{name}", **kwargs) for name in _CODEC_FILES
-        ]
-    except (EntryNotFoundError, LocalEntryNotFoundError):
-        return None
-    return str(Path(files[0]).parent)
+    its cache), or ``None`` where the checkpoint has none."""
+    files = [_checkpoint_file(pretrained, f"{CODEC_FOLDER}/{name}", **hub_kwargs) for name in _CODEC_FILES]
+    return str(files[0].parent) if all(files) else None

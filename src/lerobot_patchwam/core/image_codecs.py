@@ -189,14 +189,22 @@ class PCAPatchCodec(ModelMixin, ConfigMixin):
         return codec
 
 
-def load_pca_codec(path: str) -> PCAPatchCodec:
-    """The codec saved by ``patchwam-fit-codec`` in a folder (or a Hub repository), frozen."""
+CHECKPOINT_COPY_HINT = (
+    "The checkpoint folder is incomplete or damaged (an interrupted copy or download?): copy the whole "
+    "folder again, or download it again with `hf download REPO_ID --force-download`."
+)
+
+
+def load_pca_codec(path: str, hint: str | None = None) -> PCAPatchCodec:
+    """The codec saved by ``patchwam-fit-codec`` in a folder (or a Hub repository), frozen; ``hint``
+    replaces the advice to fit one there."""
     codec = load_or_explain(
         lambda: PCAPatchCodec.from_pretrained(path),
         "a PCA image codec",
         path,
         "--policy.vae_path",
-        hint=f"Fit one to the training frames first: `patchwam-fit-codec --dataset-root DATA --output {path}`.",
+        hint=hint
+        or f"Fit one to the training frames first: `patchwam-fit-codec --dataset-root DATA --output {path}`.",
     )
     return codec.eval().requires_grad_(False)
 
@@ -211,14 +219,15 @@ def build_image_codec(config, pca_folder: str | None = None) -> nn.Module:
         return PatchImageCodec(config.patch_size)
     if config.image_codec == "pca":
         path = pca_folder or config.vae_path
-        codec = load_pca_codec(path)
+        codec = load_pca_codec(path, CHECKPOINT_COPY_HINT if pca_folder else None)
         expected = getattr(config, "image_codec_fingerprint", None)
         if expected and codec.fingerprint() != expected:
+            where = "saved with the checkpoint, damaged" if pca_folder else "another codec"
             raise ValueError(
-                f"The PCA image codec at {path} (fingerprint {codec.fingerprint()}) is not the one this "
-                f"policy was trained with (fingerprint {expected}): a refitted codec gives other tokens, "
-                "even from the same frames. Use the codec saved with the checkpoint (its `image_codec/` "
-                "folder), or train again with this one."
+                f"The PCA image codec at {path} (fingerprint {codec.fingerprint()}; {where}) is not the "
+                f"one this policy was trained with (fingerprint {expected}): another codec gives other "
+                "tokens. Use the codec saved with the checkpoint (its `image_codec/` folder), or train "
+                "again with this one."
             )
         return codec
     return Flux2AutoencoderCodec.from_pretrained(

@@ -11,6 +11,7 @@ field on top of the preset.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, fields
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
@@ -79,6 +80,11 @@ NUMERIC_FIELDS = {
 }
 
 
+# Fields that take a Hub id or a local folder: a relative folder is made absolute when the config is
+# built, so that a checkpoint names the folder it was trained with, wherever it is loaded from.
+LOCAL_PATH_FIELDS = ("pretrained_backbone", "vae_path", "text_encoder_path")
+
+
 class ConfigError(Exception):
     """An invalid combination of ``--policy.*`` fields.
 
@@ -105,7 +111,9 @@ class PatchWAMConfig(PreTrainedConfig):
         vae_path, vae_subfolder: where the frozen image codec is loaded from: the FLUX.2
             autoencoder (Hub id or folder, and its subfolder), or the folder / Hub id of a ``pca``
             codec (no subfolder). A checkpoint carries its ``pca`` codec in ``image_codec/`` and loads
-            it from there; ``vae_path`` is then only a record of where it was fitted.
+            it from there; ``vae_path`` is then only a record of where it was fitted. A relative
+            folder (here and in ``pretrained_backbone`` and ``text_encoder_path``) is made absolute
+            when the config is built: it means the training run's folder wherever the checkpoint loads.
         image_codec_fingerprint: set by the policy when it is first built with a ``pca`` codec (a
             hash of the fitted codec); a checkpoint refuses a codec with another fingerprint.
         patch_size: pixel patch side of the ``patch`` codec; the token width is ``3 p^2``.
@@ -277,6 +285,10 @@ class PatchWAMConfig(PreTrainedConfig):
                 setattr(self, name, value)
         self.image_size = tuple(self.image_size)
         self.text_layers = tuple(self.text_layers)
+        for name in LOCAL_PATH_FIELDS:  # a relative folder means the training run's, wherever it loads
+            value = getattr(self, name)
+            if value and not os.path.isabs(value) and os.path.isdir(value):
+                setattr(self, name, os.path.abspath(value))
         if self.augmentation in ("none", ""):
             self.augmentation = None
         self._check_numbers()

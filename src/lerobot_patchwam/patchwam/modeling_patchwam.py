@@ -24,7 +24,13 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 from torch import Tensor, nn
 
-from ..checkpoint import bundled_codec, check_features_match, load_weights_strictly, save_codec
+from ..checkpoint import (
+    CODEC_FOLDER,
+    bundled_codec,
+    check_features_match,
+    load_weights_strictly,
+    save_codec,
+)
 from ..checks import check_finite_loss, check_finite_weights, check_training_data
 from ..core.action_patch import ActionPatchCodec, LearnedLinearCodec, replication_factor
 from ..core.attention import PrefixRecorder
@@ -32,7 +38,7 @@ from ..core.augmentation import RECIPES, augment_cameras
 from ..core.backbone import PatchWAMBackbone, backbone_config, load_flux2_transformer
 from ..core.cameras import check_camera_layout, compose_cameras, resize_to_cells
 from ..core.flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, token_mse
-from ..core.image_codecs import PCAPatchCodec, build_image_codec
+from ..core.image_codecs import CHECKPOINT_COPY_HINT, PCAPatchCodec, build_image_codec
 from ..core.layout import SequenceLayout
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
 from ..distributed import reduce_gradients_in_fp32, step_generator
@@ -351,6 +357,12 @@ class PatchWAMPolicy(PreTrainedPolicy):
         codec = None
         if (config or saved).image_codec == "pca":
             codec = bundled_codec(pretrained_name_or_path, **kwargs)
+            if codec is None and saved.image_codec_fingerprint:  # saved with one, since they are bundled
+                raise FileNotFoundError(
+                    f"The checkpoint {pretrained_name_or_path} has no complete `{CODEC_FOLDER}/` folder "
+                    f"(`config.json` and `diffusion_pytorch_model.safetensors`), the frame codec it was "
+                    f"trained with (fingerprint {saved.image_codec_fingerprint}). {CHECKPOINT_COPY_HINT}"
+                )
         tokens = _LOADING_CHECKPOINT.set(True), _CHECKPOINT_CODEC.set(codec)
         try:
             return super().from_pretrained(pretrained_name_or_path, config=config or saved, **kwargs)

@@ -31,14 +31,20 @@ class PatchWAMDualConfig(PatchWAMConfig):
         prefix_conditioning: always ``clean``: the backbone's prefix (text, state, current frame)
             is modulated with noise level 0 and the future frame with its own ``sigma_x``, in
             training as at inference, where the prefix's keys and values are computed once and
-            cached (the paper: "could cache the prefix as the control does"). Checkpoints saved
-            before this was fixed were trained with the whole backbone at ``sigma_x``.
+            cached (the paper: "could cache the prefix as the control does").
+        legacy_noisy_prefix: ``True`` for a checkpoint saved before the control was trained that
+            way (its ``config.json`` has no ``prefix_conditioning``): its backbone saw the prefix at
+            the future frame's noise level ``sigma_x`` in training, while inference runs it at 0 (as
+            it always did). Set when such a checkpoint loads (with a warning) and kept when it is
+            saved again, so that it is never taken for a ``clean``-trained one; further training
+            uses the clean prefix. Not a choice: leave it unset.
     """
 
     expert_width: int | None = None
     expert_mlp_ratio: float = 4.0
     attention: str = "isolated"
     prefix_conditioning: str = "clean"
+    legacy_noisy_prefix: bool = False
 
     def __post_init__(self):
         super().__post_init__()

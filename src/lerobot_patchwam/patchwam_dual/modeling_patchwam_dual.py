@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import logging
+
 import torch
 from torch import Tensor
 
+from ..checkpoint import saved_config_keys
 from ..core.attention import CachedPrefix, PrefixRecorder
 from ..core.flow import euler_solve, sample_sigma
 from ..patchwam.modeling_patchwam import PatchWAMModel, PatchWAMPolicy
@@ -85,3 +88,19 @@ class PatchWAMDualPolicy(PatchWAMPolicy):
     config_class = PatchWAMDualConfig
     name = "patchwam_dual"
     model_class = PatchWAMDualModel
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, *, config=None, **kwargs):
+        policy = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        if "prefix_conditioning" not in saved_config_keys(pretrained_name_or_path, **kwargs):
+            policy.config.legacy_noisy_prefix = True
+        if policy.config.legacy_noisy_prefix:
+            logging.warning(
+                "%s was saved before the dual-expert control was trained with its prefix at noise level 0: "
+                "its backbone saw the prefix at the future frame's noise level in training, and runs it at 0 "
+                "here (as it always did), so its results are not those of a control trained the way it runs. "
+                "It is marked `legacy_noisy_prefix=true`, and stays so when saved again; train a new one for "
+                "comparisons.",
+                pretrained_name_or_path,
+            )
+        return policy
