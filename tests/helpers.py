@@ -124,11 +124,12 @@ def make_dataset(
     seed=0,
     lengths=None,
     nan_in=None,
+    tasks=None,
 ):
     """A LeRobotDataset v3 of random frames with aloha's feature names, stored as images.
 
     ``lengths`` gives each episode its own length; ``nan_in`` = ``(key, episode, frame)`` writes NaN
-    into one value of that frame.
+    into one value of that frame; ``tasks`` gives each episode its instruction.
     """
     lengths = lengths or [length] * episodes
     rng = np.random.default_rng(seed)
@@ -148,7 +149,7 @@ def make_dataset(
                 f"observation.images.{cam}": rng.integers(0, 255, (*hw, 3), dtype=np.uint8),
                 "observation.state": rng.standard_normal(state_dim).astype(np.float32),
                 "action": rng.standard_normal(action_dim).astype(np.float32),
-                "task": "insert the peg",
+                "task": tasks[index] if tasks else "insert the peg",
             }
             for _ in range(n)
         ]

@@ -1,6 +1,8 @@
+import logging
+
 import pytest
 import torch
-from helpers import CAM, policy_features, tiny_policy
+from helpers import CAM, make_dataset, policy_features, tiny_policy
 
 from lerobot_patchwam.core.cameras import check_camera_layout, compose_cameras
 from lerobot_patchwam.core.image_codecs import PatchImageCodec
@@ -146,7 +148,7 @@ def test_text_cache_encodes_each_instruction_once_and_pads():
     enc = HashedWordTextEncoder(width=16, max_tokens=6)
     calls = []
     counting = lambda text: calls.append(text) or enc(text)  # noqa: E731
-    counting.width = 16
+    counting.width, counting.tokens = 16, enc.tokens
     cache = TextFeatureCache(counting, max_tokens=6)
     feats, lengths = cache(["push the block", "push the block", "reach"], "cpu")
     feats2, _ = cache(["reach", "push the block"], "cpu")
@@ -154,3 +156,40 @@ def test_text_cache_encodes_each_instruction_once_and_pads():
     assert feats.shape == (3, 6, 16) and lengths.tolist() == [3, 3, 1]
     assert (feats[2, 1:] == 0).all()
     torch.testing.assert_close(feats2[0], feats[2])
+
+
+LONG = " ".join(["word"] * 20)
+
+
+def test_an_instruction_longer_than_the_text_slots_is_cut_with_one_warning(caplog):
+    policy = tiny_policy()  # 16 text slots
+    with caplog.at_level(logging.WARNING):
+        a = policy.text_features([LONG + " open the drawer"] * 2, "cpu")[0]
+        policy.text_features([LONG + " open the drawer"], "cpu")
+        b = policy.text_features([LONG + " close the window"], "cpu")[0]
+    torch.testing.assert_close(a[:1], b)  # they differ after word 20: the same features
+    cut = [r.message for r in caplog.records if "tokens, but the policy keeps the first 16" in r.message]
+    assert len(cut) == 2 and all("--policy.max_text_tokens" in m for m in cut)  # one per instruction
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        policy.text_features(["open the drawer"], "cpu")
+    assert not caplog.records
+
+
+def test_a_dataset_whose_instructions_are_the_same_once_cut_is_refused(tmp_path, caplog):
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_policy
+
+    from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
+
+    def meta(root, tasks):
+        make_dataset(root, episodes=len(tasks), length=18, tasks=tasks)
+        return LeRobotDatasetMetadata("local/tiny", root=root)
+
+    config = lambda: PatchWAMConfig(preset="tiny", device="cpu", push_to_hub=False)  # noqa: E731
+    same = meta(tmp_path / "same", [LONG + " open the drawer", LONG + " close the window"])
+    with pytest.raises(ValueError, match=r"are the same in their first 16 tokens.*--policy.max_text_tokens"):
+        make_policy(config(), ds_meta=same)
+    with caplog.at_level(logging.WARNING):
+        make_policy(config(), ds_meta=meta(tmp_path / "apart", ["open the drawer " + LONG, "close it"]))
+    assert any("tokens, but the policy keeps the first 16" in r.message for r in caplog.records)

@@ -14,6 +14,7 @@ rebuilt from their own sources when a checkpoint loads.
 
 from __future__ import annotations
 
+import logging
 import re
 import zlib
 from collections.abc import Sequence
@@ -36,12 +37,13 @@ class HashedWordTextEncoder(nn.Module):
         super().__init__()
         self.width, self.max_tokens, self.seed = width, max_tokens, seed
 
-    def words(self, text: str) -> list[str]:
-        return re.findall(r"\w+|[^\w\s]", text.lower())[: self.max_tokens]
+    def tokens(self, text: str) -> list[str]:
+        """Every word of ``text``, uncut (the encoder keeps the first ``max_tokens``)."""
+        return re.findall(r"\w+|[^\w\s]", text.lower())
 
     def forward(self, text: str) -> Tensor:
         rows = []
-        for word in self.words(text):
+        for word in self.tokens(text)[: self.max_tokens]:
             g = torch.Generator().manual_seed(self.seed * 1_000_003 + zlib.crc32(word.encode()))
             rows.append(torch.randn(self.width, generator=g))
         return torch.stack(rows) if rows else torch.zeros(0, self.width)
@@ -85,8 +87,12 @@ class WordLlamaTextEncoder(nn.Module):
         self.register_buffer("table", table[:, :width].float(), persistent=False)
         self.width, self.max_tokens = width, max_tokens
 
+    def tokens(self, text: str) -> list[int]:
+        """The sub-word token ids of ``text``, uncut (the encoder keeps the first ``max_tokens``)."""
+        return self.tokenizer.encode(text, add_special_tokens=False).ids
+
     def forward(self, text: str) -> Tensor:
-        ids = self.tokenizer.encode(text, add_special_tokens=False).ids[: self.max_tokens]
+        ids = self.tokens(text)[: self.max_tokens]
         return self.table[torch.tensor(ids, dtype=torch.long)]
 
 
@@ -130,14 +136,21 @@ class Qwen3TextEncoder(nn.Module):
         )
         return cls(model, tokenizer, layers, max_tokens)
 
-    @torch.no_grad()
-    def forward(self, text: str) -> Tensor:
-        prompt = self.tokenizer.apply_chat_template(
+    def _prompt(self, text: str) -> str:
+        return self.tokenizer.apply_chat_template(
             [{"role": "user", "content": text}],
             tokenize=False,
             add_generation_prompt=True,
             enable_thinking=False,
         )
+
+    def tokens(self, text: str) -> list[int]:
+        """The token ids of ``text`` in its chat template, uncut (the encoder keeps the first ``max_tokens``)."""
+        return self.tokenizer(self._prompt(text))["input_ids"]
+
+    @torch.no_grad()
+    def forward(self, text: str) -> Tensor:
+        prompt = self._prompt(text)
         ids = self.tokenizer(prompt, return_tensors="pt", truncation=True, max_length=self.max_tokens)
         ids = {k: v.to(self.model.device) for k, v in ids.items()}
         out = self.model(**ids, output_hidden_states=True, use_cache=False)
@@ -145,20 +158,67 @@ class Qwen3TextEncoder(nn.Module):
         return feats.float()
 
 
+MAX_TEXT_TOKENS_FLAG = "--policy.max_text_tokens"
+
+
+def _shown(text: str, limit: int = 60) -> str:
+    return repr(text if len(text) <= limit else text[:limit] + "...")
+
+
 class TextFeatureCache:
-    """Encodes each distinct instruction once and pads a batch of them to ``max_tokens``."""
+    """Encodes each distinct instruction once and pads a batch of them to ``max_tokens``.
+
+    An instruction longer than the ``max_tokens`` text slots is cut: the first time it is seen a
+    warning names the limit and the flag that raises it.
+    """
 
     def __init__(self, encoder: nn.Module, max_tokens: int):
         self.encoder, self.max_tokens = encoder, max_tokens
         self._cache: dict[str, Tensor] = {}
+        self._checked: set[str] = set()
+
+    def check_instructions(self, texts: Sequence[str]) -> None:
+        """Before training: refuse instructions two of which become the same once cut (the policy
+        could not tell their tasks apart), and warn about each one that is cut."""
+        seen: dict[tuple, str] = {}
+        for text in texts:
+            kept = tuple(self.encoder.tokens(text)[: self.max_tokens])
+            if kept in seen and seen[kept] != text:
+                raise ValueError(
+                    f"The instructions {_shown(seen[kept])} and {_shown(text)} are the same in their first "
+                    f"{self.max_tokens} tokens, all the policy keeps (`{MAX_TEXT_TOKENS_FLAG}`): it could not "
+                    f"tell their tasks apart. Train with a larger `{MAX_TEXT_TOKENS_FLAG}`, or give the tasks "
+                    "instructions that differ earlier."
+                )
+            seen[kept] = text
+        for text in texts:
+            self._check_length(text)
+
+    def _check_length(self, text: str) -> None:
+        if text not in self._checked:
+            self._checked.add(text)
+            n = len(self.encoder.tokens(text))
+            if n > self.max_tokens:
+                logging.warning(
+                    "The instruction %s has %d tokens, but the policy keeps the first %d (`%s`): the rest "
+                    "is ignored, so instructions that differ only after that are told apart by nothing. "
+                    "Shorten it, or train with a larger `%s`.",
+                    _shown(text),
+                    n,
+                    self.max_tokens,
+                    MAX_TEXT_TOKENS_FLAG,
+                    MAX_TEXT_TOKENS_FLAG,
+                )
+
+    def _encode(self, text: str) -> Tensor:
+        if text not in self._cache:
+            self._check_length(text)
+            self._cache[text] = self.encoder(text)[: self.max_tokens].detach().cpu()
+        return self._cache[text]
 
     def __call__(self, texts: Sequence[str], device) -> tuple[Tensor, Tensor]:
         """Returns features (B, max_tokens, width), zero past each length, and lengths (B,)."""
-        feats = []
-        for text in texts:
-            if text not in self._cache:
-                self._cache[text] = self.encoder(text)[: self.max_tokens].detach().cpu()
-            feats.append(self._cache[text])
+        feats = [self._encode(text) for text in texts]
         lengths = torch.tensor([f.shape[0] for f in feats], device=device)
         out = torch.zeros(len(feats), self.max_tokens, self.encoder.width, device=device)
         for i, f in enumerate(feats):

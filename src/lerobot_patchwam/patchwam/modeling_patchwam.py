@@ -338,6 +338,8 @@ class PatchWAMPolicy(PreTrainedPolicy):
         # `_apply` moves them with the policy.
         self._frozen = {"image_codec": image_codec, "text_encoder": text_encoder}
         self.text_features = TextFeatureCache(text_encoder, config.max_text_tokens)
+        if dataset_meta is not None:
+            self.text_features.check_instructions(list(dataset_meta.tasks.index))
         H, W = config.image_size
         d = image_codec.downsample
         layout = SequenceLayout(config.max_text_tokens, (H // d, W // d), config.chunk_size, config.attention)
