@@ -171,3 +171,39 @@ def test_a_relative_codec_folder_means_the_training_runs_wherever_the_checkpoint
     policy.save_pretrained(tmp_path / "ckpt")
     monkeypatch.chdir(tmp_path / "data")
     assert PatchWAMPolicy.from_pretrained(tmp_path / "ckpt").config.vae_path == str(tmp_path / "codec")
+
+
+def test_every_config_field_either_defines_the_model_or_may_change_on_load():
+    from dataclasses import fields
+
+    from lerobot_patchwam.patchwam.configuration_patchwam import RUN_FIELDS
+
+    names = {f.name for f in fields(PatchWAMDualConfig)}  # the dual's are PatchWAM's and its own
+    assert names >= RUN_FIELDS  # no stale name
+    assert {
+        "chunk_size",
+        "attention",
+        "prefix_conditioning",
+        "image_size",
+        "expert_width",
+    } <= names - RUN_FIELDS
+
+
+@pytest.mark.parametrize(
+    "override",
+    [{"chunk_size": 8, "n_action_steps": 8}, {"attention": "isolated"}, {"max_text_tokens": 32}],
+)
+def test_a_field_that_defines_the_trained_model_cannot_be_changed_on_load(saved, override):
+    config = PreTrainedConfig.from_pretrained(saved)
+    for name, value in override.items():
+        setattr(config, name, value)  # as `--policy.path=CKPT --policy.NAME=VALUE` gives it
+    name = next(iter(override))
+    with pytest.raises(ValueError, match=rf"trained with other values of `{name}`.*define the trained model"):
+        PatchWAMPolicy.from_pretrained(saved, config=config)
+
+
+def test_inference_fields_may_change_on_load(saved):
+    config = PreTrainedConfig.from_pretrained(saved)
+    config.n_action_steps, config.num_inference_steps, config.time_shift = 4, 2, 3.0
+    policy = PatchWAMPolicy.from_pretrained(saved, config=config)
+    assert (policy.config.n_action_steps, policy.config.num_inference_steps) == (4, 2)

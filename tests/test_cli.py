@@ -60,3 +60,20 @@ def test_eval_runs_an_aloha_episode(trained, tmp_path):
     info = json.loads((tmp_path / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1
     assert "pc_success" in info["overall"]
+
+
+@pytest.mark.slow
+def test_eval_refuses_an_override_of_a_field_that_defines_the_trained_model(trained, tmp_path):
+    ckpt, _, policy_type, _ = trained
+    if policy_type != "patchwam":
+        pytest.skip("one policy type is enough for the refusal")
+    flags = [f"--policy.path={ckpt}", "--env.type=aloha", "--eval.n_episodes=1", "--policy.device=cpu"]
+    proc = cli(
+        "lerobot-eval",
+        *flags,
+        "--policy.chunk_size=8",
+        "--policy.n_action_steps=8",
+        f"--output_dir={tmp_path}",
+        check=False,
+    )
+    assert proc.returncode != 0 and "trained with other values of `chunk_size` 16 -> 8" in proc.output

@@ -93,6 +93,30 @@ def check_features_match(saved, config, source: str) -> None:
             )
 
 
+def check_model_fields(saved, config, source: str) -> None:
+    """Refuse a config that changes a field defining the trained model (anything outside
+    ``RUN_FIELDS``: the chunk size, the attention, the image size, the architecture, ...)."""
+    from dataclasses import fields
+
+    from .patchwam.configuration_patchwam import RUN_FIELDS
+
+    def plain(value) -> str:
+        return json.dumps(value, default=str, sort_keys=True)  # tuples as lists, enums by name
+
+    changed = [
+        f"`{f.name}` {plain(getattr(saved, f.name, None))} -> {plain(getattr(config, f.name, None))}"
+        for f in fields(config)
+        if f.name not in RUN_FIELDS and plain(getattr(saved, f.name, None)) != plain(getattr(config, f.name))
+    ]
+    if changed:
+        raise ValueError(
+            f"The checkpoint {source} was trained with other values of {listed(changed)}: these fields define "
+            "the trained model, so a checkpoint runs only with its own. Drop those `--policy.*` overrides "
+            "(inference choices such as `n_action_steps`, `num_inference_steps`, `time_shift`, `compile_sampler`, "
+            "`dtype` and `device` may change), or train a model with them."
+        )
+
+
 def _checkpoint_file(pretrained: str | Path, name: str, **hub_kwargs) -> Path | None:
     """A file of a checkpoint (a local folder, or a Hub repository through its cache), or ``None``."""
     if os.path.isdir(pretrained):

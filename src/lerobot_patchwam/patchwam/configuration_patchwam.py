@@ -85,6 +85,30 @@ NUMERIC_FIELDS = {
 LOCAL_PATH_FIELDS = ("pretrained_backbone", "vae_path", "text_encoder_path")
 
 
+# The fields that may differ between a checkpoint's config and the config it is loaded with
+# (``lerobot-eval --policy.path=CKPT --policy.X=...``, ``lerobot-train --policy.path=CKPT ...``): inference
+# choices, training choices for fine-tuning, where the frozen parts are loaded from, and LeRobot's
+# bookkeeping (the features are checked on their own). Every other field defines the trained model (its
+# tokens, sequence, attention, normalisation, architecture) and is refused when it is changed.
+RUN_FIELDS = frozenset(
+    {
+        # inference
+        "n_action_steps", "num_inference_steps", "time_shift", "compile_sampler", "dtype", "device",
+        # training
+        "augmentation", "gradient_checkpointing", "window_stride", "loss_weight_future",
+        "loss_weight_action", "optimizer_lr", "optimizer_betas", "optimizer_weight_decay",
+        "optimizer_grad_clip_norm", "scheduler_warmup_steps", "scheduler_decay_steps",
+        "scheduler_decay_lr", "use_amp", "use_peft",
+        # where the frozen parts come from (the weights come from the checkpoint)
+        "pretrained_backbone", "pretrained_backbone_subfolder", "vae_path", "vae_subfolder",
+        "text_encoder_path", "text_encoder_subfolder", "tokenizer_subfolder",
+        # bookkeeping
+        "input_features", "output_features", "push_to_hub", "repo_id", "private", "tags", "license",
+        "pretrained_path", "pretrained_revision", "image_codec_fingerprint", "legacy_noisy_prefix",
+    }
+)  # fmt: skip
+
+
 class ConfigError(Exception):
     """An invalid combination of ``--policy.*`` fields.
 

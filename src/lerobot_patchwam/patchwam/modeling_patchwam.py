@@ -28,6 +28,7 @@ from ..checkpoint import (
     CODEC_FOLDER,
     bundled_codec,
     check_features_match,
+    check_model_fields,
     load_weights_strictly,
     save_codec,
 )
@@ -356,6 +357,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
         saved = PreTrainedConfig.from_pretrained(pretrained_name_or_path, **_hub_kwargs(kwargs))
         if config is not None:  # lerobot-eval's env features, or lerobot-train's dataset features
             check_features_match(saved, config, str(pretrained_name_or_path))
+            check_model_fields(saved, config, str(pretrained_name_or_path))
         codec = None
         if (config or saved).image_codec == "pca":
             codec = bundled_codec(pretrained_name_or_path, **kwargs)
