@@ -2,6 +2,7 @@
 error before anything is saved; short episodes are reported and their padded future frames masked."""
 
 import logging
+from pathlib import Path
 
 import pytest
 import torch
@@ -134,3 +135,28 @@ def test_a_batch_without_pad_flags_says_so_once(caplog):
         policy.forward(training_batch())
         policy.forward(training_batch())
     assert sum("no `observation.*_is_pad` flags" in r.message for r in caplog.records) == 1
+
+
+def test_an_output_folder_that_cannot_be_written_is_refused_before_the_first_update(tmp_path, monkeypatch):
+    data = make_dataset(tmp_path / "data", length=20)
+    (tmp_path / "taken").write_text("a file where the output folder's parent should be")
+    out = tmp_path / "taken" / "train"
+    args = [
+        "--policy.type=patchwam",
+        "--policy.preset=tiny",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+    ]
+    args += ["--dataset.repo_id=local/tiny", f"--dataset.root={data}", "--steps=2", "--batch_size=2"]
+    with pytest.raises(PermissionError, match=r"output folder .*taken/train cannot be written.*--output_dir"):
+        lerobot_train(monkeypatch, *args, "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}")
+
+
+def test_the_output_folder_is_read_from_the_command_line_or_its_config_file(tmp_path):
+    from lerobot_patchwam.checks import training_output_dir
+
+    assert training_output_dir(["--steps=2", "--output_dir=runs/a"]) == Path("runs/a")
+    assert training_output_dir(["--output_dir", "runs/b"]) == Path("runs/b")
+    (tmp_path / "train.json").write_text('{"output_dir": "runs/c"}')
+    assert training_output_dir([f"--config_path={tmp_path / 'train.json'}"]) == Path("runs/c")
+    assert training_output_dir([]) == Path("outputs/train")  # LeRobot's default parent

@@ -157,6 +157,32 @@ def test_a_push_that_fails_at_the_end_names_the_local_checkpoint(tmp_path, monke
     assert (local / "model.safetensors").is_file() and (local / "README.md").is_file()
 
 
+def test_a_failed_push_without_a_checkpoint_keeps_everything_a_pushed_model_needs(tmp_path, monkeypatch):
+    data = make_dataset(tmp_path / "data", length=20)
+    StandInHub(tmp_path / "hub", fail=True).install(monkeypatch)
+    out = tmp_path / "train"
+    with pytest.raises(RuntimeError, match=r"pretrained_model_not_pushed; push it once") as err:
+        lerobot_train(monkeypatch, *train_args(data, out, "--save_checkpoint=false"))
+    local = out / "pretrained_model_not_pushed"
+    assert f"hf upload {REPO} {local} ." in str(err.value) and not (out / "checkpoints").exists()
+    for name in (
+        "model.safetensors",
+        "config.json",
+        "README.md",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+    ):
+        assert (local / name).is_file(), name
+    # it loads as lerobot-eval loads a pushed model, normalising with the dataset's statistics
+    noise = torch.randn(2, 16 + 16, 192, generator=torch.Generator().manual_seed(0))
+    assert torch.isfinite(predict(local, noise)).all()
+    _, post = make_pre_post_processors(PreTrainedConfig.from_pretrained(local), pretrained_path=str(local))
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    mean = LeRobotDatasetMetadata("local/tiny", root=data).stats["action"]["mean"]
+    torch.testing.assert_close(post(torch.zeros(1, 14)), torch.as_tensor(mean, dtype=torch.float32)[None])
+
+
 def pushing_config(monkeypatch, whoami_error: Exception):
     """A config that pushes to ``REPO``, online, with the Hub's ``whoami`` raising ``whoami_error``."""
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)

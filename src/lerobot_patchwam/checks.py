@@ -6,6 +6,8 @@
 - :func:`check_finite_loss`: a non-finite loss stops training, on every process, before anything
   is saved.
 - :func:`check_finite_weights`: a policy whose weights are not finite is never saved.
+- :func:`check_output_dir`: before the first update, the training's output folder can be written
+  (LeRobot would otherwise train until its first save and fail there).
 
 They need only what LeRobot hands the policy (its dataset metadata, the loss, the state dict), so
 the model imports no dataset I/O.
@@ -13,7 +15,10 @@ the model imports no dataset I/O.
 
 from __future__ import annotations
 
+import json
 import logging
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -134,3 +139,52 @@ def check_finite_weights(state_dict: dict[str, torch.Tensor], where: str | Path)
             f"({listed(bad, 3)}). Training diverged; resume from an earlier checkpoint with a lower "
             "learning rate, and check the dataset for non-finite values."
         )
+
+
+TRAINING_COMMANDS = ("lerobot-train", "patchwam-train")
+
+
+def training_argv() -> list[str] | None:
+    """The command line of this process when it is ``lerobot-train`` or ``patchwam-train`` (by console
+    script or ``python -m``), as ``[command, *arguments]``; else ``None``."""
+    name = Path(sys.argv[0]).name.replace("_", "-").removesuffix(".py")
+    return [name, *sys.argv[1:]] if name in TRAINING_COMMANDS else None
+
+
+def training_output_dir(argv: list[str]) -> Path:
+    """The ``--output_dir`` of a training command line, or of its ``--config_path`` file; LeRobot's
+    default parent (``outputs/train``) when neither names one."""
+    values: dict[str, str] = {}
+    for i, arg in enumerate(argv):
+        for flag in ("--output_dir", "--config_path"):
+            if arg.startswith(flag + "="):
+                values[flag] = arg.split("=", 1)[1]
+            elif arg == flag and i + 1 < len(argv):
+                values[flag] = argv[i + 1]
+    if "--output_dir" in values:
+        return Path(values["--output_dir"])
+    config_path = values.get("--config_path")
+    if config_path and Path(config_path).is_file():
+        named = json.loads(Path(config_path).read_text()).get("output_dir")
+        if named:
+            return Path(named)
+    return Path("outputs", "train")
+
+
+def check_output_dir(output_dir: Path) -> None:
+    """Refuse to train into a folder that cannot be created or written: a file is in the way, or the
+    nearest existing folder takes no new file (read-only, no permission)."""
+    parent = Path(output_dir).absolute()
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    try:
+        if not parent.is_dir():
+            raise NotADirectoryError(f"{parent} is a file")
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as err:
+        raise PermissionError(
+            f"The output folder {output_dir} cannot be written ({type(err).__name__}: {err}): training would "
+            "run until its first checkpoint and fail there. Choose a folder you can write with "
+            "`--output_dir=DIR`."
+        ) from None

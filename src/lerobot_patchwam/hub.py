@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import torch
 from huggingface_hub import HfApi, constants
 from huggingface_hub.errors import HfHubHTTPError
 
@@ -52,18 +53,48 @@ def check_push(config) -> None:
         logging.warning("Could not reach the Hub (%s: %s): %s.", type(err).__name__, err, attempt)
 
 
+def training_processors(cfg, dataset_stats):
+    """The pre- and postprocessor ``lerobot-train`` trained with, rebuilt from its config as it builds
+    them (``lerobot/scripts/lerobot_train.py``): from the dataset's statistics for a new policy, and
+    from the checkpoint's pipelines with LeRobot's overrides for a fine-tuned or resumed one."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    policy = cfg.policy
+    if not policy.pretrained_path:
+        return make_pre_post_processors(policy_cfg=policy, dataset_stats=dataset_stats)
+    features = {**policy.input_features, **policy.output_features}
+    normalizer = {"features": features, "norm_map": policy.normalization_mapping}
+    unnormalizer = {"features": policy.output_features, "norm_map": policy.normalization_mapping}
+    if not cfg.resume:
+        normalizer["stats"] = unnormalizer["stats"] = dataset_stats
+    return make_pre_post_processors(
+        policy_cfg=policy,
+        pretrained_path=policy.pretrained_path,
+        pretrained_revision=getattr(policy, "pretrained_revision", None),
+        **({} if cfg.resume else {"dataset_stats": dataset_stats}),
+        preprocessor_overrides={
+            "device_processor": {"device": torch.device(policy.device or "cpu").type},
+            "normalizer_processor": normalizer,
+            "rename_observations_processor": {"rename_map": cfg.rename_map},
+        },
+        postprocessor_overrides={"unnormalizer_processor": unnormalizer},
+    )
+
+
 def failed_push(err: Exception, policy, cfg) -> RuntimeError:
-    """The error to raise when the push at the end of training fails; the trained policy is kept
-    locally first if ``lerobot-train`` saved no checkpoint (``--save_checkpoint=false``)."""
+    """The error to raise when the push at the end of training fails; if ``lerobot-train`` saved no
+    checkpoint (``--save_checkpoint=false``) the trained policy is kept locally first, with
+    everything a pushed model holds: weights, config, card and the pre- and postprocessors."""
     repo_id, output_dir = policy.config.repo_id, Path(cfg.output_dir)
     local = output_dir / "checkpoints" / "last" / "pretrained_model"
-    kept = ""
     if not local.is_dir():
         local = output_dir / "pretrained_model_not_pushed"
         policy.save_pretrained(local)
         cfg.save_pretrained(local)
-        kept = " (weights, config and card; not the processors, which `--save_checkpoint=true` saves)"
+        stats = policy._dataset_meta.stats if policy._dataset_meta is not None else None
+        for processor in training_processors(cfg, stats):
+            processor.save_pretrained(local)
     return RuntimeError(
         f"Could not push the policy to {repo_id}: {type(err).__name__}: {err}. The trained policy is safe "
-        f"in {local}{kept}; push it once the Hub can be reached with `hf upload {repo_id} {local} .`"
+        f"in {local}; push it once the Hub can be reached with `hf upload {repo_id} {local} .`"
     )

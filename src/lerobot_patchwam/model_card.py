@@ -9,11 +9,12 @@ policy type and preset, the training command, and the evaluation results once th
 from __future__ import annotations
 
 import shlex
-import sys
 from importlib.resources import files
 from pathlib import Path
 
 from huggingface_hub import ModelCard, ModelCardData
+
+from .checks import training_argv
 
 PLUGIN = "lerobot_policy_patchwam"
 _EVAL_START, _EVAL_END = "<!-- patchwam:evaluation -->", "<!-- /patchwam:evaluation -->"
@@ -21,10 +22,9 @@ _NO_EVAL = "_No evaluation results have been provided for this policy yet._"
 
 
 def training_command() -> str | None:
-    """The command line of this process, when it is ``lerobot-train``."""
-    if Path(sys.argv[0]).name.replace("_", "-").startswith("lerobot-train"):
-        return shlex.join(["lerobot-train", *sys.argv[1:]])
-    return None
+    """The command line of this process, when it is ``lerobot-train`` (or ``patchwam-train``)."""
+    argv = training_argv()
+    return None if argv is None else shlex.join(argv)
 
 
 def _plugin_section(config, command: str | None) -> str:

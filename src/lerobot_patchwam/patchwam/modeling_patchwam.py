@@ -32,7 +32,14 @@ from ..checkpoint import (
     load_weights_strictly,
     save_codec,
 )
-from ..checks import check_finite_loss, check_finite_weights, check_training_data
+from ..checks import (
+    check_finite_loss,
+    check_finite_weights,
+    check_output_dir,
+    check_training_data,
+    training_argv,
+    training_output_dir,
+)
 from ..core.action_patch import ActionPatchCodec, LearnedLinearCodec, replication_factor
 from ..core.attention import PrefixRecorder
 from ..core.augmentation import RECIPES, augment_cameras
@@ -320,6 +327,8 @@ class PatchWAMPolicy(PreTrainedPolicy):
             )
         if dataset_meta is not None:  # lerobot-train builds the policy from its dataset's metadata
             check_training_data(dataset_meta, config)
+            if (argv := training_argv()) is not None:
+                check_output_dir(training_output_dir(argv[1:]))
             check_push(config)
             reduce_gradients_in_fp32()
         self._dataset_meta = dataset_meta  # for the model card
