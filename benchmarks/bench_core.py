@@ -25,7 +25,7 @@ from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMPolicy
 from lerobot_patchwam.presets import BACKBONES
 
-from .common import median_time
+from .harness.timing import median_time
 
 CAM = OBS_IMAGE
 QWEN3_4B_TEXT_WIDTH = 3 * 2560  # hidden states of 3 layers of Qwen3-4B

@@ -35,31 +35,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from diffusers.models.attention_dispatch import _AttentionBackendRegistry
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot.policies.factory import get_policy_class
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 from torch.utils.flop_counter import FlopCounterMode
 
 import lerobot_patchwam  # noqa: F401  (registers the policy types)
-from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
-from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
 
-from .common import chunk_call
-from .policy_comparison import PEERS
-
-IMAGE, STATE, ACT_DIM = 64, 4, 4
-INPUTS = {
-    OBS_IMAGE: PolicyFeature(FeatureType.VISUAL, (3, IMAGE, IMAGE)),
-    OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE,)),
-}
-OUTPUTS = {ACTION: PolicyFeature(FeatureType.ACTION, (ACT_DIM,))}
-
-
-def peer_fields(name: str) -> tuple[str, dict]:
-    """The policy type and fields of a peer, from the comparison's settings (its CLI strings parsed)."""
-    policy_type, fields = PEERS[name]
-    parse = lambda v: json.loads(v) if isinstance(v, str) and (v == "null" or v.startswith("[")) else v  # noqa: E731
-    return policy_type, {k: parse(v) for k, v in fields.items()}
+from .harness.peers import build, observation
+from .harness.timing import chunk_call
 
 
 def matmul_rate(dtype: torch.dtype, n: int = 1024, repeats: int = 20) -> float:
@@ -73,42 +54,6 @@ def matmul_rate(dtype: torch.dtype, n: int = 1024, repeats: int = 20) -> float:
         a @ b
         best = min(best, time.perf_counter() - t)
     return 2 * n**3 / best
-
-
-def observation(batch: int) -> dict:
-    g = torch.Generator().manual_seed(0)
-    return {
-        OBS_IMAGE: torch.rand(batch, 3, IMAGE, IMAGE, generator=g),
-        OBS_STATE: torch.randn(batch, STATE, generator=g),
-        "task": ["Open the drawer"] * batch,
-    }
-
-
-def build(name: str, K: int, **overrides):
-    """A model of ``--models`` in eval mode; ``overrides`` are PatchWAM config fields (e.g. ``dtype``)."""
-    torch.manual_seed(0)
-    if name.startswith("PatchWAM") or name == "dual expert":
-        cls = PatchWAMDualConfig if name == "dual expert" else PatchWAMConfig
-        mode = {"prefix_conditioning": "clean"} if name == "PatchWAM clean" else {}
-        cfg = cls(
-            preset="cpu-small",
-            input_features=INPUTS,
-            output_features=OUTPUTS,
-            device="cpu",
-            num_inference_steps=K,
-            **mode,
-            **overrides,
-        )
-        return get_policy_class(cfg.type)(cfg).eval()
-    from lerobot.configs.policies import PreTrainedConfig
-
-    kind, fields = peer_fields(name)
-    if kind == "diffusion":
-        fields["num_inference_steps"] = K
-    cfg = PreTrainedConfig.get_choice_class(kind)(
-        input_features=INPUTS, output_features=OUTPUTS, device="cpu", **fields
-    )
-    return get_policy_class(kind)(cfg).eval()
 
 
 def attention_backend_of(transformer, backend: str) -> None:

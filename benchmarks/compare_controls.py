@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import statistics
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -29,49 +28,10 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.commands.runner import run_logged as run
 
-from .common import mean_ci, median_time, save_figure, success_axes
-
-EVAL_BLOCK = 10  # episodes per lerobot-eval call; block k runs seeds 1000 + 10k onwards
-
-
-def evaluate(
-    ckpt: Path, out: Path, args, n_episodes: int, extra: tuple[str, ...] = (), first_seed: int = 1000
-) -> float:
-    """Success rate of a checkpoint over ``n_episodes`` episodes with seeds ``first_seed``, +1, ...
-    on ``args.task`` of ``args.env_type`` (default ``patchwam_metaworld``) (``extra``: more
-    ``lerobot-eval`` flags, e.g. policy or env overrides).
-
-    Episodes run in blocks of ``EVAL_BLOCK`` consecutive seeds, each in its own folder; a block
-    already evaluated is read back, so raising ``--eval-episodes`` later runs only the new ones."""
-    successes = 0.0
-    for start in range(0, n_episodes, EVAL_BLOCK):
-        n = min(EVAL_BLOCK, n_episodes - start)
-        block = out / f"block{start // EVAL_BLOCK}"
-        info = block / "eval_info.json"
-        if not (info.exists() and json.loads(info.read_text())["overall"]["n_episodes"] == n):
-            shutil.rmtree(block, ignore_errors=True)  # a stopped or smaller block is run again whole
-            run(
-                [
-                    bin_path("lerobot-eval"),
-                    f"--policy.path={ckpt}",
-                    f"--env.type={getattr(args, 'env_type', 'patchwam_metaworld')}",
-                    f"--env.task={args.task}",
-                    f"--env.observation_height={args.image_size}",
-                    f"--env.observation_width={args.image_size}",
-                    f"--env.episode_length={args.episode_length}",
-                    f"--eval.n_episodes={n}",
-                    f"--eval.batch_size={n}",
-                    "--eval.use_async_envs=false",
-                    f"--seed={first_seed + start}",
-                    "--policy.device=cpu",
-                    f"--output_dir={block}",
-                    *extra,
-                ],
-                block.with_suffix(".log"),
-            )
-        successes += json.loads(info.read_text())["overall"]["pc_success"] / 100 * n
-    return successes / n_episodes
-
+from .harness.evaluation import evaluate
+from .harness.plots import save_figure, success_axes
+from .harness.stats import mean_ci
+from .harness.timing import median_time
 
 MODEL_FIELDS = {
     "PatchWAM": ("patchwam", {}),
@@ -90,7 +50,7 @@ def time_models(names: list[str], data: Path, preset: str, repeats: int = 5) -> 
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
-    from lerobot_patchwam.datasets import open_dataset
+    from lerobot_patchwam.data.reading import open_dataset
 
     meta = LeRobotDatasetMetadata("local/data", root=data)
     out = {}

@@ -8,7 +8,9 @@ verdict (``refused``, ``warned``, ``fixed`` where the behaviour itself was wrong
 first line of the message a user gets. The cases reach the same code the commands named in the table
 run: ``lerobot-train`` in this process (``lerobot.scripts.lerobot_train.train``), ``lerobot-eval``'s
 loading through ``from_pretrained`` with the overridden config, as ``make_policy`` does. Run it with
-``PYTHONPATH=OTHER_CHECKOUT/src`` to probe another version of the package.
+``PYTHONPATH=OTHER_CHECKOUT/src`` to probe another version of the package with today's module layout
+(RESULTS.md's "before" column: the package at 73f24c8, probed by this script as of commit f11e6a5,
+which used that layout's module paths).
 """
 
 from __future__ import annotations
@@ -17,7 +19,6 @@ import argparse
 import contextlib
 import functools
 import json
-import logging
 import os
 import shutil
 import socket
@@ -27,121 +28,23 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import torch
 
+from .harness.tiny import (
+    CAM,
+    Warnings,
+    batch,
+    config,
+    dataset,
+    first_line,
+    lerobot_train,
+    policy,
+    train_args,
+    zero_velocity,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
-CAM = "observation.images.top"
 LONG = " ".join(["word"] * 20)
-
-
-# ---- what the cases build -------------------------------------------------------------------
-def dataset(root: Path, cam: str = "top", tasks: list[str] | None = None, length: int = 20) -> Path:
-    from lerobot_patchwam.sim.dataset_writer import atomic_dataset, write_episodes
-
-    rng = np.random.default_rng(0)
-    tasks = tasks or ["insert the peg"]
-    features = {
-        f"observation.images.{cam}": {
-            "dtype": "image",
-            "shape": (32, 32, 3),
-            "names": ["height", "width", "channel"],
-        },
-        "observation.state": {"dtype": "float32", "shape": (14,), "names": None},
-        "action": {"dtype": "float32", "shape": (14,), "names": None},
-    }
-    frame = lambda task: {  # noqa: E731
-        f"observation.images.{cam}": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8),
-        "observation.state": rng.standard_normal(14).astype(np.float32),
-        "action": rng.standard_normal(14).astype(np.float32),
-        "task": task,
-    }
-    with atomic_dataset("local/probe", root, fps=50, features=features) as ds:
-        write_episodes(ds, ([frame(t) for _ in range(length)] for t in tasks))
-    return root
-
-
-def config(**overrides):
-    from lerobot.configs import FeatureType, PolicyFeature
-
-    from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
-
-    inputs = {
-        CAM: PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
-        "observation.state": PolicyFeature(FeatureType.STATE, (14,)),
-    }
-    outputs = {"action": PolicyFeature(FeatureType.ACTION, (14,))}
-    return PatchWAMConfig(
-        preset="tiny",
-        input_features=inputs,
-        output_features=outputs,
-        device="cpu",
-        push_to_hub=False,
-        **overrides,
-    )
-
-
-def policy(**overrides):
-    from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMPolicy
-
-    torch.manual_seed(0)
-    return PatchWAMPolicy(config(**overrides))
-
-
-def batch(B: int = 2, tasks=None) -> dict:
-    g = torch.Generator().manual_seed(0)
-    return {
-        CAM: torch.rand(B, 2, 3, 32, 32, generator=g),
-        "observation.state": torch.randn(B, 2, 14, generator=g),
-        "action": torch.randn(B, 16, 14, generator=g),
-        "action_is_pad": torch.zeros(B, 16, dtype=torch.bool),
-        "task": tasks or ["pick up the cube"] * B,
-    }
-
-
-def zero_velocity(text_block, mask, x_ref, x, u, *sigmas):
-    return torch.zeros_like(x), torch.zeros_like(u)
-
-
-def train_args(data: Path, out: Path, *extra: str) -> list[str]:
-    return [
-        "--policy.type=patchwam", "--policy.preset=tiny", "--policy.device=cpu", "--policy.push_to_hub=false",
-        "--dataset.repo_id=local/probe", f"--dataset.root={data}", "--steps=2", "--batch_size=2",
-        "--num_workers=0", "--save_freq=2", "--wandb.enable=false", f"--output_dir={out}", *extra,
-    ]  # fmt: skip
-
-
-def lerobot_train(*args: str) -> None:
-    from lerobot.scripts.lerobot_train import train
-
-    argv = sys.argv
-    sys.argv = ["lerobot-train", *args]
-    try:
-        train()
-    finally:
-        sys.argv = argv
-
-
-class Warnings(logging.Handler):
-    """The warnings logged inside a ``with`` block."""
-
-    def __init__(self):
-        super().__init__(logging.WARNING)
-        self.messages: list[str] = []
-
-    def emit(self, record):
-        self.messages.append(record.getMessage())
-
-    def __enter__(self):
-        logging.getLogger().addHandler(self)
-        return self
-
-    def __exit__(self, *exc):
-        logging.getLogger().removeHandler(self)
-
-
-def first_line(text: str) -> str:
-    return str(text).strip().splitlines()[0][:400]
 
 
 # ---- the cases: each returns (verdict, what the user sees) --------------------------------------
@@ -149,7 +52,7 @@ def padded_mask_under_rename(tmp: Path):
     from lerobot.processor import RenameObservationsProcessorStep
     from lerobot.processor.converters import batch_to_transition, transition_to_batch
 
-    from lerobot_patchwam.datasets import open_dataset
+    from lerobot_patchwam.data.reading import open_dataset
 
     root = dataset(tmp / "data", cam="cam_high")
     item = open_dataset(root, "local/probe", policy_config=config())[10]  # frame 10 + 16 is past the end
@@ -166,7 +69,7 @@ def stride_on_fine_tune(tmp: Path):
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMPolicy
-    from lerobot_patchwam.windows import strided_windows
+    from lerobot_patchwam.training.windows import strided_windows
 
     with strided_windows(4):
         policy(window_stride=4).save_pretrained(tmp / "ckpt")
@@ -255,7 +158,7 @@ def fsdp_reduce_dtype(tmp: Path):
     plugin = FullyShardedDataParallelPlugin(fsdp_version=1)
     plugin.set_mixed_precision("bf16")
     try:
-        from lerobot_patchwam.distributed import reduce_gradients_in_fp32
+        from lerobot_patchwam.training.distributed import reduce_gradients_in_fp32
     except ImportError:
         return "silent", "gradients reduce-scattered in torch.bfloat16, the batch cast to bf16"
     reduce_gradients_in_fp32(
@@ -412,7 +315,7 @@ def metaworld_episode_length(tmp: Path):
     cfg = MetaworldEnv(task="metaworld-drawer-open-v3", episode_length=100)
     steps = Env(cfg.task, **cfg.gym_kwargs)._max_episode_steps
     verdict = "LeRobot's" if steps != cfg.episode_length else "honoured"
-    return verdict, f"--env.episode_length=100 gives episodes of {steps} steps (the README says so)"
+    return verdict, f"--env.episode_length=100 gives episodes of {steps} steps (docs/simulators.md says so)"
 
 
 CASES: list[tuple[str, str, Callable]] = [

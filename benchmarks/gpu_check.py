@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from .paper_model import build, inputs
+from .harness.paper_model import build, inputs
 
 
 def sync(device):

@@ -46,7 +46,7 @@ def measure(checkpoint: Path, data: Path, frames: int, seed: int = 0) -> dict:
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
     from lerobot.utils.constants import ACTION, OBS_STATE
 
-    from lerobot_patchwam.datasets import open_dataset
+    from lerobot_patchwam.data.reading import open_dataset
 
     cfg = PreTrainedConfig.from_pretrained(checkpoint)
     policy = get_policy_class(cfg.type).from_pretrained(checkpoint).eval()

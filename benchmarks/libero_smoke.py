@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_patchwam.commands.runner import run_logged
-from lerobot_patchwam.sim.dataset_writer import atomic_dataset, write_episodes
+from lerobot_patchwam.data.writing import atomic_dataset, write_episodes
 
 CAMERAS = ("observation.images.image", "observation.images.image2")  # LeRobot's LIBERO names
 STATE_DIM, ACTION_DIM = 8, 7

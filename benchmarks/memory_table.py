@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 from torch.autograd.graph import saved_tensors_hooks
 
-from .paper_model import build, inputs
+from .harness.paper_model import build, inputs
 
 GB = 1024**3
 

@@ -5,7 +5,7 @@
 
 Builds the `paper` preset's transformer on the meta device and materialises it in bf16 on the CPU
 (7.75 GB; random weights of the released model's shapes, nothing downloaded; see
-``benchmarks/paper_model.py``), then times, with the peak resident memory of the process: one
+``benchmarks/harness/paper_model.py``), then times, with the peak resident memory of the process: one
 forward pass of the whole sequence and one Euler step of the sampler in the paper's `noisy` mode,
 and for `prefix_conditioning=clean` the prefix pass and one cached step. It is the proof that the
 paper-size code path runs; one core of a shared 2-core machine makes the times rough.
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from .paper_model import build, inputs
+from .harness.paper_model import build, inputs
 
 
 def peak_rss_gb() -> float:

@@ -24,8 +24,8 @@ from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.sim.record import record
 
-from .common import wilson_interval
-from .compare_controls import evaluate
+from .harness.evaluation import evaluate
+from .harness.stats import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ("noisy", "clean")

@@ -26,8 +26,8 @@ import numpy as np
 import torch
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
-from . import chunk_latency
-from .chunk_latency import ACT_DIM, IMAGE, STATE
+from .harness import peers
+from .harness.peers import ACT_DIM, IMAGE, STATE
 
 MODELS = ("PatchWAM", "ACT", "Diffusion Policy")
 
@@ -35,8 +35,8 @@ MODELS = ("PatchWAM", "ACT", "Diffusion Policy")
 def build(name: str, precision: str):
     """The model in training mode and the autocast its forward runs under."""
     if name == "PatchWAM":  # its own autocast, from its dtype
-        return chunk_latency.build(name, K=10, dtype=precision).train(), contextlib.nullcontext
-    policy = chunk_latency.build(name, K=10).train()  # K: inference only
+        return peers.build(name, K=10, dtype=precision).train(), contextlib.nullcontext
+    policy = peers.build(name, K=10).train()  # K: inference only
     if precision == "bfloat16":
         return policy, lambda: torch.autocast("cpu", dtype=torch.bfloat16)
     return policy, contextlib.nullcontext

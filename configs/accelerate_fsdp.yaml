@@ -6,7 +6,7 @@
 # Precision: lerobot-train sets accelerate's mixed precision from the policy's `dtype` (the paper
 # preset's bfloat16), and accelerate turns it into FSDP's MixedPrecision(param, reduce, buffer = bf16)
 # with the batch cast to bf16; no key of this file sets the reduce dtype. The policy therefore sets
-# FSDP's policy itself when lerobot-train builds it (lerobot_patchwam/distributed.py): weights are
+# FSDP's policy itself when lerobot-train builds it (lerobot_patchwam/training/distributed.py): weights are
 # gathered in bf16, gradients reduce-scattered in fp32, buffers kept in fp32 and the batch left uncast
 # (the policy computes under its own autocast, with sigma and the targets in fp32). The line
 # "FSDP: weights gathered in torch.bfloat16, gradients reduced in torch.float32" in the log says so.

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import torch
 from lerobot.policies.factory import make_pre_post_processors
 
-from lerobot_patchwam.datasets import open_dataset
+from lerobot_patchwam.data.reading import open_dataset
 from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMPolicy
 
 p = argparse.ArgumentParser()

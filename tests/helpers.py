@@ -11,9 +11,9 @@ import numpy as np
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
+from lerobot_patchwam.data.writing import atomic_dataset, write_episodes
 from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMPolicy
-from lerobot_patchwam.sim.dataset_writer import atomic_dataset, write_episodes
 
 CAM = "observation.images.top"
 BIN = Path(sys.executable).parent  # the environment's console scripts

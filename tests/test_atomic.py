@@ -8,7 +8,7 @@ import textwrap
 import pytest
 
 from lerobot_patchwam import atomic
-from lerobot_patchwam.atomic import atomic_folder, remove_stale_partials
+from lerobot_patchwam.data.atomic import atomic_folder, remove_stale_partials
 
 
 def write(folder, text):
@@ -66,7 +66,7 @@ def test_a_killed_write_is_cleaned_up_by_the_next_one_and_its_old_folder_restore
     script = textwrap.dedent(f"""
         import os, signal
         from pathlib import Path
-        import lerobot_patchwam.atomic as atomic
+        import lerobot_patchwam.data.atomic as atomic
         real = Path.rename
         def rename(self, dest):
             if self.name == "content":

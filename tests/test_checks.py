@@ -10,7 +10,7 @@ from helpers import CAM, lerobot_train, make_dataset, tiny_policy, training_batc
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy
 
-from lerobot_patchwam.datasets import open_dataset
+from lerobot_patchwam.data.reading import open_dataset
 from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 
 
@@ -153,7 +153,7 @@ def test_an_output_folder_that_cannot_be_written_is_refused_before_the_first_upd
 
 
 def test_the_output_folder_is_read_from_the_command_line_or_its_config_file(tmp_path):
-    from lerobot_patchwam.checks import training_output_dir
+    from lerobot_patchwam.training.checks import training_output_dir
 
     assert training_output_dir(["--steps=2", "--output_dir=runs/a"]) == Path("runs/a")
     assert training_output_dir(["--output_dir", "runs/b"]) == Path("runs/b")

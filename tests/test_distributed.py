@@ -54,7 +54,7 @@ def test_fsdp_in_bf16_reduces_gradients_in_fp32_and_leaves_the_batch_uncast(vers
     # sets it up; FSDP itself needs GPUs (on CPUs accelerate runs the processes as DDP)
     from accelerate.utils import DistributedType, FullyShardedDataParallelPlugin
 
-    from lerobot_patchwam.distributed import reduce_gradients_in_fp32
+    from lerobot_patchwam.training.distributed import reduce_gradients_in_fp32
 
     plugin = FullyShardedDataParallelPlugin(fsdp_version=version)
     plugin.set_mixed_precision("bf16")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from lerobot_patchwam.commands import filter_idle as fi
-from lerobot_patchwam.datasets import open_dataset
-from lerobot_patchwam.sim.dataset_writer import atomic_dataset, write_episodes
+from lerobot_patchwam.data.reading import open_dataset
+from lerobot_patchwam.data.writing import atomic_dataset, write_episodes
 
 CAM = "observation.images.top"
 

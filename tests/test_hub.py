@@ -17,9 +17,9 @@ from huggingface_hub.utils import filter_repo_objects
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+from lerobot_patchwam.checkpoint.hub import check_push
+from lerobot_patchwam.checkpoint.model_card import add_evaluation
 from lerobot_patchwam.commands.fit_codec import fit_codec
-from lerobot_patchwam.hub import check_push
-from lerobot_patchwam.model_card import add_evaluation
 
 REPO = "user/model"
 

@@ -80,7 +80,7 @@ def test_the_model_imports_no_dataset_io_subprocess_or_plotting(folder):
         "matplotlib",
         "datasets",
         "lerobot.datasets",
-        "lerobot_patchwam.datasets",
+        "lerobot_patchwam.data",
         "lerobot_patchwam.sim",
         "lerobot_patchwam.commands",
         "lerobot_patchwam.world_model",

@@ -11,8 +11,9 @@ import torch
 from lerobot.envs.metaworld import TASK_DESCRIPTIONS
 from safetensors.torch import save_file
 
-from benchmarks import compare_controls, policy_comparison
-from benchmarks.wall_clock import train_for
+from benchmarks import policy_comparison
+from benchmarks.harness import comparison_report, evaluation, stats, timing, training
+from benchmarks.harness.training import train_for
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
 
 # A stand-in for lerobot-train: a checkpoint every 0.2 s (written, then `last` pointed at it), forever.
@@ -112,10 +113,10 @@ class FakeCLIs:
 
 
 def run_comparison(argv, monkeypatch, fake):
-    monkeypatch.setattr(policy_comparison, "train_for", fake.train_for)
-    monkeypatch.setattr(compare_controls, "run", fake.eval)
-    monkeypatch.setattr(policy_comparison, "chunk_latency", lambda ckpt: 0.25)
-    monkeypatch.setattr(policy_comparison, "zero_action_success", fake.zero_action)
+    monkeypatch.setattr(training, "train_for", fake.train_for)
+    monkeypatch.setattr(evaluation, "run", fake.eval)
+    monkeypatch.setattr(comparison_report, "chunk_latency", lambda ckpt: 0.25)
+    monkeypatch.setattr(evaluation, "zero_action_success", fake.zero_action)
     monkeypatch.setattr(
         policy_comparison,
         "fit_codec",
@@ -199,7 +200,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     # --report-only: the tables again, a latency measured where a run has none, nothing trained
     assert (tmp_path / "results.md").read_text().count("| 0.250 |") == 8
     (tmp_path / "runs" / "reach-v3" / "ACT_seed0" / "latency.json").unlink()
-    monkeypatch.setattr(policy_comparison, "chunk_latency", lambda ckpt: 0.5)
+    monkeypatch.setattr(comparison_report, "chunk_latency", lambda ckpt: 0.5)
     policy_comparison.main([*argv, "--report-only"])
     assert fake.trained == [] and fake.evaluated == []
     assert (
@@ -259,15 +260,15 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
 
 def test_the_chunk_latency_of_a_saved_checkpoint_is_measured_on_its_own_input_shapes():
     fixture = Path(__file__).parent / "fixtures" / "patchwam_tiny_7576c00"
-    assert 0 < policy_comparison.chunk_latency(fixture, repeats=2) < 30
+    assert 0 < timing.chunk_latency(fixture, repeats=2) < 30
 
 
 def test_the_pool_weighs_every_task_the_same_however_many_seeds_it_has():
     row = lambda task, success: {"task": task, "success": success, "episodes": 20}  # noqa: E731
-    p = policy_comparison.pooled([row("a", 1.0), row("a", 0.8), row("b", 0.0)])
+    p = stats.pooled([row("a", 1.0), row("a", 0.8), row("b", 0.0)])
     assert p["success"] == pytest.approx(0.45)  # (0.9 + 0.0) / 2, not 36 of 60
     assert p["episodes"] == 60
-    assert p["ci95"] == pytest.approx(list(policy_comparison.wilson_interval(18, 40)))
+    assert p["ci95"] == pytest.approx(list(stats.wilson_interval(18, 40)))
 
 
 def test_a_published_results_file_restores_its_runs_and_only_under_the_same_protocol(tmp_path, monkeypatch):
@@ -304,7 +305,7 @@ def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protoco
     published = json.loads((tmp_path / "base" / "results.json").read_text())
     # reach-v3 there: 0 of 2; here (the fake): 1 of 2
     reach = next(r for r in published["rows"] if r["task"] == "reach-v3")
-    reach |= {"success": 0.0, "ci95": list(policy_comparison.wilson_interval(0, 2))}
+    reach |= {"success": 0.0, "ci95": list(stats.wilson_interval(0, 2))}
     base.write_text(json.dumps(published))
     variant = ["--output", str(tmp_path / "variant"), *argv, "--peer-flags", "act:--policy.dim_model=128"]
     run_comparison([*variant, "--versus", str(base)], monkeypatch, fake)

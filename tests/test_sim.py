@@ -169,7 +169,7 @@ def test_image_datasets_are_recorded_and_opened_without_probing_a_video_decoder(
     # image-only dataset never decodes video, so neither the recorder nor open_dataset may probe.
     import lerobot.datasets.lerobot_dataset as lerobot_dataset
 
-    from lerobot_patchwam.datasets import open_dataset
+    from lerobot_patchwam.data.reading import open_dataset
 
     def probe():
         raise AssertionError("the video decoder was probed")

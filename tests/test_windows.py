@@ -8,7 +8,7 @@ from lerobot.datasets.sampler import EpisodeAwareSampler
 
 from lerobot_patchwam.patchwam.configuration_patchwam import ConfigError, PatchWAMConfig
 from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMPolicy
-from lerobot_patchwam.windows import active_window_stride, strided_sampler_class, strided_windows
+from lerobot_patchwam.training.windows import active_window_stride, strided_sampler_class, strided_windows
 
 
 def test_every_nth_window_start_of_each_episode_is_kept_and_shuffled_reproducibly():

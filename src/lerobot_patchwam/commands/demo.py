@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..model_card import add_evaluation
+from ..checkpoint.model_card import add_evaluation
 from ..sim.baselines import zero_action_success
 from ..sim.record import record
 from ..world_model.scoring import future_frame_metrics

@@ -11,7 +11,7 @@ the paper gives no tolerance, so the command asks for one. Each episode keeps it
 steps; the remaining steps are written, in order, into a new dataset (timestamps renumbered at the
 dataset's fps, statistics recomputed), so that training windows are formed on the filtered episodes.
 
-The copy is written whole or not at all (:func:`~lerobot_patchwam.sim.dataset_writer.atomic_dataset`);
+The copy is written whole or not at all (:func:`~lerobot_patchwam.data.writing.atomic_dataset`);
 a report of the steps each episode lost is printed and written beside it as
 ``OUTPUT.idle_report.json``. Frames are decoded and stored again: images losslessly, videos
 re-encoded with LeRobot's defaults.
@@ -29,8 +29,8 @@ import torch
 from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_STATE
 from tqdm import tqdm
 
-from ..datasets import open_dataset
-from ..sim.dataset_writer import atomic_dataset
+from ..data.reading import open_dataset
+from ..data.writing import atomic_dataset
 
 
 def idle_steps(action: np.ndarray, state: np.ndarray, tolerance: float) -> np.ndarray:

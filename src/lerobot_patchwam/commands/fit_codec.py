@@ -15,9 +15,9 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from ..atomic import atomic_folder
 from ..core.image_codecs import PCAPatchCodec
-from ..datasets import open_dataset
+from ..data.atomic import atomic_folder
+from ..data.reading import open_dataset
 from ..world_model.metrics import psnr
 
 

@@ -12,7 +12,7 @@ from lerobot.configs import parser
 from lerobot.configs.train import TrainPipelineConfig
 from lerobot.utils.import_utils import register_third_party_plugins
 
-from ..windows import strided_windows
+from ..training.windows import strided_windows
 
 
 @parser.wrap()

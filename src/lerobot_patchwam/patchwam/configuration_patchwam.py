@@ -161,9 +161,9 @@ class PatchWAMConfig(PreTrainedConfig):
             float32 (master weights, so that small AdamW updates are not rounded away) and every
             forward pass and sampling call runs under autocast to this dtype. The paper preset's
             bfloat16 is thus bf16 mixed precision (as accelerate's ``--mixed_precision=bf16``);
-            the paper does not say how its weights were kept. The CPU presets keep float32; on a
-            CPU with AMX, bfloat16 trained 1.2-1.3x more updates in the same time at no measured
-            loss of success (``benchmarks/RESULTS.md``, "bf16 as the candidate default").
+            the paper does not say how its weights were kept. The CPU presets keep float32 (a CPU
+            without bf16 matrix instructions runs bf16 slower); on a CPU with AMX bfloat16 is the
+            faster choice (``benchmarks/RESULTS.md``, "bf16 on a CPU with AMX"). Paper: bfloat16.
 
     Every numeric field is checked when the config is built (at parse time), naming its flag.
 
@@ -221,10 +221,10 @@ class PatchWAMConfig(PreTrainedConfig):
         compile_sampler: compile the backbone's blocks with ``torch.compile`` at the first sampling
             call (diffusers' regional compilation, ``compile_repeated_blocks``, fixed shapes), for
             faster chunks (beyond the paper; an inference option: ``lerobot-eval
-            --policy.compile_sampler=true``). At ``cpu-small`` on a CPU it made a K = 10 chunk
-            1.09-1.22x faster after a first call that compiles for about a minute (each batch size
-            compiles once more). The blocks stay compiled: a policy that samples during training (an
-            in-training evaluation) trains through them as well, with the same loss.
+            --policy.compile_sampler=true``; default off). The first call compiles (each batch size
+            once more); what it gains is in ``benchmarks/RESULTS.md``, "Chunk latency". The blocks
+            stay compiled: a policy that samples during training (an in-training evaluation) trains
+            through them as well, with the same loss.
         optimizer_lr: AdamW's peak learning rate (the paper gives none; the preset's is ours).
         scheduler_warmup_steps, scheduler_decay_steps, scheduler_decay_lr: LeRobot's cosine decay
             with linear warm-up: the rate rises over the warm-up, falls to ``scheduler_decay_lr`` at

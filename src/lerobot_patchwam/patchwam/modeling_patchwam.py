@@ -24,7 +24,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 from torch import Tensor, nn
 
-from ..checkpoint import (
+from ..checkpoint.contents import (
     CODEC_FOLDER,
     bundled_codec,
     check_features_match,
@@ -32,14 +32,8 @@ from ..checkpoint import (
     load_weights_strictly,
     save_codec,
 )
-from ..checks import (
-    check_finite_loss,
-    check_finite_weights,
-    check_output_dir,
-    check_training_data,
-    training_argv,
-    training_output_dir,
-)
+from ..checkpoint.hub import check_push, failed_push
+from ..checkpoint.model_card import model_card, training_command
 from ..core.action_patch import ActionPatchCodec, LearnedLinearCodec, replication_factor
 from ..core.attention import PrefixRecorder
 from ..core.augmentation import RECIPES, augment_cameras
@@ -49,11 +43,17 @@ from ..core.flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, 
 from ..core.image_codecs import CHECKPOINT_COPY_HINT, PCAPatchCodec, build_image_codec
 from ..core.layout import SequenceLayout
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
-from ..distributed import reduce_gradients_in_fp32, step_generator
-from ..hub import check_push, failed_push
-from ..model_card import model_card, training_command
 from ..presets import TORCH_DTYPES
-from ..windows import active_window_stride
+from ..training.checks import (
+    check_finite_loss,
+    check_finite_weights,
+    check_output_dir,
+    check_training_data,
+    training_argv,
+    training_output_dir,
+)
+from ..training.distributed import reduce_gradients_in_fp32, step_generator
+from ..training.windows import active_window_stride
 from .configuration_patchwam import ConfigError, PatchWAMConfig
 
 # Set while a saved policy is being loaded: its transformer weights come from model.safetensors,

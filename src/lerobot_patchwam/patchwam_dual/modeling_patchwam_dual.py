@@ -7,7 +7,7 @@ import logging
 import torch
 from torch import Tensor
 
-from ..checkpoint import saved_config_keys
+from ..checkpoint.contents import saved_config_keys
 from ..core.attention import CachedPrefix, PrefixRecorder
 from ..core.flow import euler_solve, sample_sigma
 from ..patchwam.modeling_patchwam import PatchWAMModel, PatchWAMPolicy

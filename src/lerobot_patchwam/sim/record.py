@@ -22,7 +22,7 @@ from datasets.utils.logging import disable_progress_bar
 from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 from tqdm import tqdm
 
-from .dataset_writer import atomic_dataset
+from ..data.writing import atomic_dataset
 from .tasks import make_expert_env, resolve_tasks, task_spec
 
 

@@ -12,7 +12,7 @@ import torch
 from lerobot.policies.factory import make_pre_post_processors
 from lerobot.utils.constants import OBS_IMAGE, OBS_STATE
 
-from ..datasets import open_dataset
+from ..data.reading import open_dataset
 from ..patchwam.modeling_patchwam import PatchWAMPolicy
 from .metrics import psnr, ssim
 

@@ -105,7 +105,7 @@ def check_finite_loss(
     Called from ``forward`` in training, before the update and any save. The loss and its terms
     reach the host in one copy, the one LeRobot's log needs anyway (its metrics take floats), so the
     check adds no synchronisation of its own; under ``accelerate launch`` the processes agree on
-    the flag first (:func:`~lerobot_patchwam.distributed.any_process`), so that all of them stop
+    the flag first (:func:`~lerobot_patchwam.training.distributed.any_process`), so that all of them stop
     and none is left waiting for the others in the next collective.
     """
     from .distributed import any_process

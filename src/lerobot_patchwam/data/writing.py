@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from ..atomic import atomic_folder
-from ..datasets import video_backend_for
+from .atomic import atomic_folder
+from .reading import video_backend_for
 
 
 @contextmanager

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from huggingface_hub import ModelCard, ModelCardData
 
-from .checks import training_argv
+from ..training.checks import training_argv
 
 PLUGIN = "lerobot_policy_patchwam"
 _EVAL_START, _EVAL_END = "<!-- patchwam:evaluation -->", "<!-- /patchwam:evaluation -->"

@@ -10,6 +10,8 @@ learning curve's points): at most one checkpoint per mark stays on disk.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import shutil
 import signal
@@ -18,6 +20,8 @@ import time
 from pathlib import Path
 
 from lerobot_patchwam.commands.runner import cli_env
+
+from .peers import train_command
 
 
 def train_for(
@@ -98,3 +102,34 @@ def _stop(proc: subprocess.Popen, grace_s: float) -> None:
             return
         except subprocess.TimeoutExpired:
             continue
+
+
+def saved_parameters(ckpt: Path) -> int:
+    """Parameters in the checkpoint's ``model.safetensors`` (PatchWAM's frozen codecs are not saved)."""
+    from safetensors import safe_open
+
+    with safe_open(ckpt / "model.safetensors", "pt") as f:
+        return sum(math.prod(f.get_slice(k).get_shape()) for k in f.keys())  # noqa: SIM118
+
+
+def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -> dict:
+    """Train once for the budget (or read back the finished training) -> ``training.json``."""
+    done = run_dir / "training.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    shutil.rmtree(run_dir / "train", ignore_errors=True)  # a stopped training starts again
+    budget_s = 60 * args.budget_minutes
+    every = 60 * args.eval_every_minutes if args.eval_every_minutes else None
+    marks = tuple(every * k for k in range(1, math.ceil(budget_s / every))) if every else ()
+    print(f"Training {model} (seed {seed}) on {data.name} for {args.budget_minutes} min", flush=True)
+    result = train_for(
+        train_command(model, data, codec, run_dir, seed, args),
+        run_dir / "train.log",
+        run_dir / "train" / "checkpoints",
+        budget_s,
+        marks,
+    )
+    final = Path(result["checkpoints"][-1]["path"]) / "pretrained_model"
+    result |= {"updates": result["checkpoints"][-1]["step"], "parameters": saved_parameters(final)}
+    done.write_text(json.dumps(result, indent=2))
+    return result

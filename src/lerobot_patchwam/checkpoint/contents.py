@@ -6,7 +6,7 @@ LeRobot's ``config.json``, ``model.safetensors`` and processor files, plus:
 - ``image_codec/``: the fitted ``pca`` frame codec (a diffusers-style folder), so that the
   checkpoint rebuilds elsewhere; its fingerprint is in ``config.json`` (``image_codec_fingerprint``)
   and a different codec is refused;
-- ``README.md``: the model card (:mod:`lerobot_patchwam.model_card`).
+- ``README.md``: the model card (:mod:`lerobot_patchwam.checkpoint.model_card`).
 
 Loading is strict: the frozen encoders are outside the state dict, so every key of the file must be
 a key of the policy and the reverse; a mismatch names the keys instead of leaving random weights.
@@ -23,7 +23,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_model
 from torch import nn
 
-from .checks import listed
+from ..training.checks import listed
 
 CODEC_FOLDER = "image_codec"
 _CODEC_FILES = ("config.json", "diffusion_pytorch_model.safetensors")

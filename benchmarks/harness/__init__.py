@@ -1,0 +1,1 @@
+"""Pieces the benchmark scripts share; each script imports these and no other script."""

@@ -1,0 +1,290 @@
+"""The policy comparison's bookkeeping and report: finished runs, the protocol a table holds, restoring
+and setting runs beside another variant's, the tables and the learning curves."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from lerobot_patchwam.sim.tasks import MT10_TASKS
+
+from .evaluation import block_success, eval_dir, median_max_reward, zero_action
+from .peers import MODELS, PEERS, SAVE_EVERY, TASKS
+from .plots import save_figure, success_axes
+from .stats import pct, percent, pooled, wilson_interval
+from .timing import chunk_latency
+
+
+def finish(run_dir: Path, rows: list[dict]) -> None:
+    """Writes a run's ``rows.json``: its result rows with the final checkpoint's ``chunk_s`` (measured
+    once, kept in ``latency.json``) and median max reward."""
+    done = run_dir / "latency.json"
+    if not done.exists():
+        final = json.loads((run_dir / "training.json").read_text())["checkpoints"][-1]["path"]
+        done.write_text(json.dumps({"chunk_s": chunk_latency(Path(final) / "pretrained_model")}))
+    rows = [r | json.loads(done.read_text()) for r in rows]
+    for r in (r for r in rows if "max_reward" not in r):
+        final_eval = eval_dir(run_dir, r["task"], r["instruction"], r["curve"][-1]["updates"])
+        r["max_reward"] = median_max_reward(final_eval, r["episodes"])
+    (run_dir / "rows.json").write_text(json.dumps(rows, indent=2))
+
+
+# The settings a restored run must share with this comparison for its rows to sit in the same table.
+PROTOCOL = (
+    "multitask",
+    "episodes",
+    "image_size",
+    "action_noise",
+    "budget_minutes",
+    "batch_size",
+    "eval_episodes",
+    "eval_seed",
+)
+
+
+def run_dir_of(out: Path, group: str, model: str, seed: int) -> Path:
+    return out / "runs" / group / f"{model.replace(' ', '_')}_seed{seed}"
+
+
+def same_protocol(results: Path, args, flag: str) -> dict:
+    """An earlier comparison's ``results.json``, refused (``SystemExit`` naming ``flag`` and every
+    setting that differs) where its protocol (``PROTOCOL``) is not this comparison's."""
+    try:
+        earlier = json.loads(results.read_text())
+        theirs, _ = earlier["args"], earlier["rows"]  # both must be there
+    except (OSError, ValueError, KeyError) as e:
+        raise SystemExit(f"{flag} {results}: not a results.json of this benchmark ({e}).") from None
+    differ = [
+        f"{k} {theirs.get(k)} there, {getattr(args, k)} here"
+        for k in PROTOCOL
+        if theirs.get(k) != getattr(args, k)
+    ]
+    if differ:
+        raise SystemExit(
+            f"{flag} {results}: its runs were made under another protocol ({'; '.join(differ)}); "
+            "pass the same settings, or another --output, so that one table holds one protocol."
+        )
+    return earlier
+
+
+def versus_lines(other: Path, rows: list[dict], args) -> list[str]:
+    """Table lines: every run of this comparison beside the run of the same task, model, seed and
+    instruction in ``other`` (another variant's ``results.json`` under the same protocol, e.g. other
+    ``--peer-flags``), then both pooled over the runs they share."""
+    earlier = same_protocol(other, args, "--versus")
+    run = lambda r: (r["task"], r["model"], r["seed"], r["instruction"])  # noqa: E731
+    theirs = {run(r): r for r in earlier["rows"]}
+    pairs = [(r, theirs[run(r)]) for r in rows if run(r) in theirs]
+    lines = [
+        f"Against {other} (peer flags there: {' '.join(earlier['args'].get('peer_flags') or []) or 'none'}; "
+        f"here: {' '.join(args.peer_flags) or 'none'}):",
+        "",
+        "| task | model | seed | instruction | here | updates | there | updates | change (points) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r, t in pairs:
+        lines.append(
+            f"| {r['task']} | {r['model']} | {r['seed']} | {r['instruction']} | {pct(r)} | {r['updates']} "
+            f"| {pct(t)} | {t['updates']} | {100 * (r['success'] - t['success']):+.0f} |"
+        )
+    for model, instruction in dict.fromkeys((r["model"], r["instruction"]) for r, _ in pairs):
+        mine = [(r, t) for r, t in pairs if r["model"] == model and r["instruction"] == instruction]
+        here, there = pooled([r for r, _ in mine]), pooled([t for _, t in mine])
+        change = 100 * (here["success"] - there["success"])
+        lines.append(
+            f"| pooled ({len(mine)} runs) | {model} | | {instruction} | {pct(here)} | | {pct(there)} | | {change:+.0f} |"
+        )
+    return lines if pairs else []
+
+
+def restore(out: Path, results: Path, args) -> int:
+    """Writes the rows of an earlier comparison's ``results.json`` (e.g. the committed
+    ``benchmarks/results/policy_comparison.json``) under ``out`` as finished runs, where ``out`` has no
+    such run: a fresh checkout adds runs to a published table without redoing it. A restored run has no
+    checkpoints: it is reported as it was and never trained or evaluated again. Refused where the
+    file's protocol (``PROTOCOL``) differs from this comparison's. Returns the runs restored."""
+    rows = same_protocol(results, args, "--restore")["rows"]
+    runs: dict[Path, list[dict]] = {}
+    for r in rows:
+        group = "mt10" if args.multitask else r["task"]
+        runs.setdefault(run_dir_of(out, group, r["model"], r["seed"]), []).append(r)
+    restored = 0
+    for run_dir, mine in runs.items():
+        if (run_dir / "rows.json").exists() or (run_dir / "training.json").exists():
+            continue  # this folder's own run wins
+        run_dir.mkdir(parents=True)
+        (run_dir / "latency.json").write_text(json.dumps({"chunk_s": mine[0]["chunk_s"]}))
+        (run_dir / "restored.json").write_text(json.dumps({"from": str(results)}))
+        (run_dir / "rows.json").write_text(json.dumps(mine, indent=2))
+        restored += 1
+    return restored
+
+
+def single_task_rows(single: Path, rows: list[dict], episodes: int) -> list[str]:
+    """Table lines: each multi-task model's success on a task beside the single-task runs of the same
+    model on that task under ``single`` (another comparison's ``--output``), on the same first
+    ``episodes`` evaluation seeds."""
+    lines = []
+    for r in (r for r in rows if r["instruction"] == "own"):
+        for f in sorted(
+            (single / "runs" / r["task"]).glob(f"{r['model'].replace(' ', '_')}_seed*/rows.json")
+        ):
+            mine = json.loads(f.read_text())[0]
+            p = block_success(eval_dir(f.parent, r["task"], "own", mine["updates"]), episodes)
+            if p is not None:
+                interval = wilson_interval(p * episodes, episodes)
+                lines.append(
+                    f"| {r['task']} | {r['model']} | {pct(r)} | {r['updates']} "
+                    f"| {mine['seed']} | {percent(p, *interval)} | {mine['updates']} |"
+                )
+    return lines
+
+
+def finished_rows(out: Path) -> list[dict]:
+    """The rows of every evaluated run under ``out`` (also those of another process running other
+    tasks into the same folder), in the order of ``TASKS``/MT10, ``MODELS`` and seed."""
+    rows = [r for f in (out / "runs").glob("*/*/rows.json") for r in json.loads(f.read_text())]
+    order = {t: i for i, t in enumerate(dict.fromkeys((*TASKS, *MT10_TASKS)))}
+    return sorted(
+        rows,
+        key=lambda r: (order.get(r["task"], len(order)), r["task"], MODELS.index(r["model"]), r["seed"]),
+    )
+
+
+def write_results(out: Path, rows: list[dict], args) -> None:
+    models = {}
+    names = list(dict.fromkeys(r["model"] for r in rows))
+    # pooled over the tasks every model has finished, so that the pools compare like with like
+    common = (
+        set.intersection(*({r["task"] for r in rows if r["model"] == m} for m in names)) if rows else set()
+    )
+    for model in names:
+        for instruction in ("own", "wrong"):
+            mine = [
+                r
+                for r in rows
+                if r["model"] == model and r["instruction"] == instruction and r["task"] in common
+            ]
+            if mine:
+                models[f"{model}, {instruction} instruction" if args.multitask else model] = pooled(mine) | {
+                    "mean_updates": sum(r["updates"] for r in mine) / len(mine),
+                    "mean_train_s": sum(r["train_s"] for r in mine) / len(mine),
+                    "parameters": mine[0]["parameters"],
+                }
+    lengths = {r["task"]: r["episode_length"] for r in rows}
+    floor = {t: zero_action(out, t, n, args) for t, n in lengths.items()}
+    settings = {k: v for k, v in vars(args).items() if k != "flags"} | {"output": str(out)}
+    (out / "results.json").write_text(
+        json.dumps(
+            {
+                "args": settings,
+                "peers": PEERS,
+                "save_every": SAVE_EVERY,
+                "pooled": models,
+                "zero_action": floor,
+                "rows": rows,
+            },
+            indent=2,
+            default=str,
+        )
+    )
+    lines = [
+        f"{args.budget_minutes} min of wall clock per training on one core, batch {args.batch_size}; "
+        f"{args.eval_episodes} evaluation episodes per task from seed {args.eval_seed}; 95% Wilson intervals",
+        "",
+        "| task | difficulty | model | seed | instruction | success | median max reward | updates | train (min) | eval (min) | saved params | chunk (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        reward = "-" if r.get("max_reward") is None else f"{r['max_reward']:.2f}"
+        lines.append(
+            f"| {r['task']} | {r['difficulty']} | {r['model']} | {r['seed']} | {r['instruction']} | {pct(r)} | "
+            f"{reward} | {r['updates']} | {r['train_s'] / 60:.1f} | {r['eval_s'] / 60:.1f} | {r['parameters']:,} | {r['chunk_s']:.3f} |"
+        )
+    lines += [
+        "",
+        f"Pooled over the tasks every model has finished ({', '.join(sorted(common))}; each task weighs the same, its seeds averaged):",
+        "",
+        "| model | success | episodes | mean updates | saved params |",
+        "|---|---|---|---|---|",
+    ]
+    for name, m in models.items():
+        lines.append(
+            f"| {name} | {pct(m)} | {m['episodes']} | {m['mean_updates']:.0f} | {m['parameters']:,} |"
+        )
+    lines += [
+        "",
+        f"The zero action on the same {args.eval_episodes} seeds and episode lengths (what a task gives for nothing):",
+        "",
+        "| task | episode length | zero action |",
+        "|---|---|---|",
+        *(
+            f"| {t} | {lengths[t]} | {percent(p, *wilson_interval(p * args.eval_episodes, args.eval_episodes))} |"
+            for t, p in floor.items()
+        ),
+    ]
+    if args.multitask:
+        lines += [
+            "",
+            "Wrong instruction (each episode told the next MT10 task's instruction), PatchWAM:",
+            "",
+            "| task | seed | own | wrong | change (points) |",
+            "|---|---|---|---|---|",
+        ]
+        for r in rows:
+            w = next(
+                (
+                    x
+                    for x in rows
+                    if x["instruction"] == "wrong"
+                    and x["task"] == r["task"]
+                    and x["model"] == r["model"]
+                    and x["seed"] == r["seed"]
+                ),
+                None,
+            )
+            if r["instruction"] == "own" and w is not None:
+                lines.append(
+                    f"| {r['task']} | {r['seed']} | {pct(r)} | {pct(w)} | "
+                    f"{100 * (w['success'] - r['success']):+.0f} |"
+                )
+        single = single_task_rows(args.single_task_output, rows, args.eval_episodes)
+        if single:
+            lines += [
+                "",
+                f"Against the single-task runs in {args.single_task_output} (same model, same first "
+                f"{args.eval_episodes} evaluation seeds; updates of the multi-task model are over all its tasks):",
+                "",
+                "| task | model | multi-task | updates | single-task seed | single-task | updates |",
+                "|---|---|---|---|---|---|---|",
+                *single,
+            ]
+    if args.versus:
+        lines += ["", *versus_lines(args.versus, rows, args)]
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+    if any(len(r["curve"]) > 1 for r in rows):
+        plot(out / "learning_curves.png", rows)
+
+
+def plot(path: Path, rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    fig, axes = plt.subplots(len(tasks), 1, figsize=(6, 2.6 * len(tasks)), squeeze=False)
+    for ax, task in zip(axes[:, 0], tasks):
+        for r in (r for r in rows if r["task"] == task):
+            ax.plot(
+                [c["minutes"] for c in r["curve"]],
+                [100 * c["success"] for c in r["curve"]],
+                marker="o",
+                color=f"C{MODELS.index(r['model'])}",  # one colour a model in every panel
+                linestyle=":" if r["instruction"] == "wrong" else ("-" if r["seed"] == 0 else "--"),
+                label=f"{r['model']} seed {r['seed']}"
+                + (" (wrong instr.)" if r["instruction"] == "wrong" else ""),
+            )
+        ax.set_title(task)
+        success_axes(ax, "training wall clock (min)", legend_size=7)
+    save_figure(fig, path, dpi=110)

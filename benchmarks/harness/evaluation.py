@@ -1,0 +1,118 @@
+"""Evaluating checkpoints with ``lerobot-eval`` in resumable blocks of seeds, and reading the results back."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import statistics
+import time
+from argparse import Namespace
+from pathlib import Path
+
+from lerobot_patchwam.commands.runner import bin_path
+from lerobot_patchwam.commands.runner import run_logged as run
+from lerobot_patchwam.sim.baselines import zero_action_success
+
+EVAL_BLOCK = 10  # episodes per lerobot-eval call; block k runs seeds 1000 + 10k onwards
+
+
+def evaluate(
+    ckpt: Path, out: Path, args, n_episodes: int, extra: tuple[str, ...] = (), first_seed: int = 1000
+) -> float:
+    """Success rate of a checkpoint over ``n_episodes`` episodes with seeds ``first_seed``, +1, ...
+    on ``args.task`` of ``args.env_type`` (default ``patchwam_metaworld``) (``extra``: more
+    ``lerobot-eval`` flags, e.g. policy or env overrides).
+
+    Episodes run in blocks of ``EVAL_BLOCK`` consecutive seeds, each in its own folder; a block
+    already evaluated is read back, so raising ``--eval-episodes`` later runs only the new ones."""
+    successes = 0.0
+    for start in range(0, n_episodes, EVAL_BLOCK):
+        n = min(EVAL_BLOCK, n_episodes - start)
+        block = out / f"block{start // EVAL_BLOCK}"
+        info = block / "eval_info.json"
+        if not (info.exists() and json.loads(info.read_text())["overall"]["n_episodes"] == n):
+            shutil.rmtree(block, ignore_errors=True)  # a stopped or smaller block is run again whole
+            run(
+                [
+                    bin_path("lerobot-eval"),
+                    f"--policy.path={ckpt}",
+                    f"--env.type={getattr(args, 'env_type', 'patchwam_metaworld')}",
+                    f"--env.task={args.task}",
+                    f"--env.observation_height={args.image_size}",
+                    f"--env.observation_width={args.image_size}",
+                    f"--env.episode_length={args.episode_length}",
+                    f"--eval.n_episodes={n}",
+                    f"--eval.batch_size={n}",
+                    "--eval.use_async_envs=false",
+                    f"--seed={first_seed + start}",
+                    "--policy.device=cpu",
+                    f"--output_dir={block}",
+                    *extra,
+                ],
+                block.with_suffix(".log"),
+            )
+        successes += json.loads(info.read_text())["overall"]["pc_success"] / 100 * n
+    return successes / n_episodes
+
+
+def eval_dir(run_dir: Path, task: str, instruction: str, updates: int) -> Path:
+    """Where a checkpoint's evaluation on one task under one instruction condition is kept."""
+    return run_dir / f"eval_{task}_{instruction}_{updates}"
+
+
+def block_infos(eval_dir: Path, episodes: int) -> list[dict] | None:
+    """The ``eval_info.json`` of each block of ``EVAL_BLOCK`` seeds that the first ``episodes``
+    episodes of an evaluation span, or None where one is missing."""
+    files = [eval_dir / f"block{k}" / "eval_info.json" for k in range(math.ceil(episodes / EVAL_BLOCK))]
+    return [json.loads(f.read_text()) for f in files] if all(f.exists() for f in files) else None
+
+
+def median_max_reward(eval_dir: Path, episodes: int) -> float | None:
+    """The median over the first ``episodes`` episodes of each one's highest reward, from the
+    ``eval_info.json`` of ``lerobot-eval`` in each block: how far a policy gets where it does not
+    succeed (MetaWorld's shaped reward reaches 10 at success and, in its pick-and-place tasks, passes 1
+    once the object is grasped)."""
+    infos = block_infos(eval_dir, episodes)
+    if infos is None:
+        raise FileNotFoundError(f"{eval_dir} lacks a block of its first {episodes} episodes.")
+    rewards = [r for info in infos for t in info.get("per_task", []) for r in t["metrics"]["max_rewards"]]
+    return statistics.median(rewards[:episodes]) if rewards else None
+
+
+def block_success(eval_dir: Path, episodes: int) -> float | None:
+    """Success over the first ``episodes`` episodes of an evaluation (whole blocks), or None where a
+    block is missing."""
+    infos = block_infos(eval_dir, episodes)
+    if infos is None:
+        return None
+    overall = [i["overall"] for i in infos]
+    return sum(o["pc_success"] / 100 * o["n_episodes"] for o in overall) / sum(
+        o["n_episodes"] for o in overall
+    )
+
+
+def evaluated(
+    ckpt: Path, out: Path, env: Namespace, args, episodes: int, extra: tuple[str, ...] = ()
+) -> dict:
+    """Success over ``episodes`` episodes and the time it took (read back when done, also when more
+    episodes were evaluated: an earlier run's settings are kept, not redone)."""
+    summary = out / "summary.json"
+    if summary.exists() and (s := json.loads(summary.read_text()))["episodes"] >= episodes:
+        return s
+    t = time.perf_counter()
+    rate = evaluate(ckpt, out, env, episodes, extra, first_seed=args.eval_seed)
+    s = {"success": rate, "episodes": episodes, "eval_s": time.perf_counter() - t}
+    summary.write_text(json.dumps(s))
+    return s
+
+
+def zero_action(out: Path, task: str, episode_length: int, args) -> float:
+    """The zero action's success on the comparison's evaluation seeds and episode length (the floor a
+    success rate is read against), computed once and kept under ``out/zero_action``."""
+    done = out / "zero_action" / f"{task}_{args.eval_seed}_{args.eval_episodes}x{episode_length}.json"
+    if not done.exists():
+        rate = zero_action_success(task, args.image_size, args.eval_episodes, args.eval_seed, episode_length)
+        done.parent.mkdir(parents=True, exist_ok=True)
+        done.write_text(json.dumps({"success": rate}))
+    return json.loads(done.read_text())["success"]

@@ -1,0 +1,190 @@
+"""The models compared and the tasks they are compared on: PatchWAM's and the peers' settings, the
+``lerobot-train`` command of each, and in-process builders of each at CPU size."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.metaworld import DIFFICULTY_TO_TASKS, TASK_DESCRIPTIONS
+from lerobot.policies.factory import get_policy_class
+from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+
+import lerobot_patchwam  # noqa: F401  (registers the policy types)
+from lerobot_patchwam.commands.runner import bin_path
+from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
+from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
+from lerobot_patchwam.sim.tasks import FETCH_TASKS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+PATCHWAM_CONFIG = ROOT / "configs" / "demo_drawer_open.json"
+
+
+# Two easy, two medium and two hard tasks of LeRobot's MetaWorld difficulty groups, and Fetch.
+TASKS = (
+    "drawer-open-v3",
+    "button-press-topdown-v3",
+    "basketball-v3",
+    "peg-insert-side-v3",
+    "pick-place-v3",
+    "assembly-v3",
+    "FetchPickAndPlace",
+)
+
+
+# What a careful CPU user would pick for 64x64 images, trained from scratch (no pretrained
+# backbone); everything else is LeRobot's default. `--peer-flags act:--policy.X=Y` overrides.
+PEERS = {
+    "ACT": (
+        "act",
+        {
+            "dim_model": 256,
+            "n_encoder_layers": 2,
+            "n_decoder_layers": 2,
+            "dim_feedforward": 1024,
+            "chunk_size": 20,
+            "n_action_steps": 20,
+            "pretrained_backbone_weights": "null",
+        },
+    ),
+    "Diffusion Policy": (
+        "diffusion",
+        {
+            "down_dims": "[256,512,1024]",
+            "horizon": 16,
+            "n_action_steps": 8,
+            "noise_scheduler_type": "DDIM",
+            "num_inference_steps": 10,
+            "crop_shape": "null",
+            "pretrained_backbone_weights": "null",
+        },
+    ),
+}
+
+
+MODELS = ("PatchWAM", *PEERS)
+
+
+# Updates between checkpoints: the stop loses at most this many updates. On a busy 2-core machine
+# ACT did about 2 updates/s and Diffusion Policy 0.5; `--peer-flags diffusion:--save_freq=N` changes one.
+SAVE_EVERY = {"PatchWAM": 50, "ACT": 100, "Diffusion Policy": 50}
+
+
+MAX_STEPS = 10_000_000  # "train until stopped"; LeRobot's schedules then see a very long run
+
+
+def difficulty(task: str) -> str:
+    if task in FETCH_TASKS:
+        return "fetch"
+    return next((g for g, tasks in DIFFICULTY_TO_TASKS.items() if task in tasks), "-")
+
+
+def env_type(task: str) -> str:
+    return "patchwam_fetch" if task in FETCH_TASKS else "patchwam_metaworld"
+
+
+def description(task: str) -> str:
+    if task in FETCH_TASKS:
+        from lerobot_patchwam.sim.fetch import DESCRIPTIONS
+
+        return DESCRIPTIONS[task]
+    return TASK_DESCRIPTIONS[task]
+
+
+def parse_flags(flags: list[str]) -> dict[str, dict[str, str]]:
+    """``MODEL:--policy.X=Y`` (MODEL: patchwam, act, diffusion) -> {policy type: {"policy.X": "Y"}}."""
+    types = {"patchwam": "patchwam", **{t: t for t, _ in PEERS.values()}}
+    out: dict[str, dict[str, str]] = {t: {} for t in types}
+    for flag in flags:
+        model, sep, rest = flag.partition(":")
+        if not sep or model not in types or not rest.startswith("--") or "=" not in rest:
+            raise SystemExit(
+                f"Bad --peer-flags entry {flag!r}: write MODEL:--key=value with MODEL one of {', '.join(types)}."
+            )
+        key, value = rest[2:].split("=", 1)
+        out[model][key] = value
+    return out
+
+
+def train_command(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -> list[str]:
+    """``lerobot-train`` flags of one model (a dict, so that ``--peer-flags`` replaces a default)."""
+    flags: dict[str, str] = {}
+    if model == "PatchWAM":
+        flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
+        flags |= {"policy.image_size": f"[{args.image_size},{args.image_size}]"}
+        policy_type = "patchwam"
+    else:
+        policy_type, fields = PEERS[model]
+        flags |= {"policy.type": policy_type, **{f"policy.{k}": str(v) for k, v in fields.items()}}
+        flags |= {"policy.device": "cpu", "policy.push_to_hub": "false", "num_workers": "1"}
+        flags |= {"log_freq": "50", "wandb.enable": "false"}
+    flags |= {
+        "dataset.repo_id": f"local/{data.name}",
+        "dataset.root": str(data),
+        "steps": str(MAX_STEPS),
+        "save_freq": str(SAVE_EVERY[model]),
+        "batch_size": str(args.batch_size),
+        "seed": str(seed),
+        "output_dir": str(run_dir / "train"),
+    }
+    flags |= args.flags[policy_type]
+    return [bin_path("lerobot-train"), *(f"--{k}={v}" for k, v in flags.items())]
+
+
+IMAGE, STATE, ACT_DIM = 64, 4, 4
+
+
+INPUTS = {
+    OBS_IMAGE: PolicyFeature(FeatureType.VISUAL, (3, IMAGE, IMAGE)),
+    OBS_STATE: PolicyFeature(FeatureType.STATE, (STATE,)),
+}
+
+
+OUTPUTS = {ACTION: PolicyFeature(FeatureType.ACTION, (ACT_DIM,))}
+
+
+def peer_fields(name: str) -> tuple[str, dict]:
+    """The policy type and fields of a peer, from the comparison's settings (its CLI strings parsed)."""
+    policy_type, fields = PEERS[name]
+    parse = lambda v: json.loads(v) if isinstance(v, str) and (v == "null" or v.startswith("[")) else v  # noqa: E731
+    return policy_type, {k: parse(v) for k, v in fields.items()}
+
+
+def observation(batch: int) -> dict:
+    g = torch.Generator().manual_seed(0)
+    return {
+        OBS_IMAGE: torch.rand(batch, 3, IMAGE, IMAGE, generator=g),
+        OBS_STATE: torch.randn(batch, STATE, generator=g),
+        "task": ["Open the drawer"] * batch,
+    }
+
+
+def build(name: str, K: int, **overrides):
+    """A model of ``--models`` in eval mode; ``overrides`` are PatchWAM config fields (e.g. ``dtype``)."""
+    torch.manual_seed(0)
+    if name.startswith("PatchWAM") or name == "dual expert":
+        cls = PatchWAMDualConfig if name == "dual expert" else PatchWAMConfig
+        mode = {"prefix_conditioning": "clean"} if name == "PatchWAM clean" else {}
+        cfg = cls(
+            preset="cpu-small",
+            input_features=INPUTS,
+            output_features=OUTPUTS,
+            device="cpu",
+            num_inference_steps=K,
+            **mode,
+            **overrides,
+        )
+        return get_policy_class(cfg.type)(cfg).eval()
+    from lerobot.configs.policies import PreTrainedConfig
+
+    kind, fields = peer_fields(name)
+    if kind == "diffusion":
+        fields["num_inference_steps"] = K
+    cfg = PreTrainedConfig.get_choice_class(kind)(
+        input_features=INPUTS, output_features=OUTPUTS, device="cpu", **fields
+    )
+    return get_policy_class(kind)(cfg).eval()
