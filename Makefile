@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` (the main job) and `make test` (everything, as CI runs it);
-# `make test-fast` leaves out the tests marked slow (those that run CLIs or trainings).
+# `make test-fast` leaves out the tests marked slow (those that run CLIs or trainings), on two processes.
 VENV ?= .venv
 export OMP_NUM_THREADS ?= 1
 export MUJOCO_GL ?= egl
@@ -19,4 +19,4 @@ test: $(VENV)/.installed
 	$(VENV)/bin/python -m pytest
 
 test-fast: $(VENV)/.installed
-	$(VENV)/bin/python -m pytest -m "not slow"
+	$(VENV)/bin/python -m pytest -m "not slow" -n 2

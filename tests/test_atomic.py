@@ -7,7 +7,7 @@ import textwrap
 
 import pytest
 
-from lerobot_patchwam import atomic
+from lerobot_patchwam.data import atomic
 from lerobot_patchwam.data.atomic import atomic_folder, remove_stale_partials
 
 
@@ -58,6 +58,7 @@ def test_an_interrupt_during_the_swap_puts_the_old_folder_back(tmp_path, monkeyp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
 
 
+@pytest.mark.slow
 def test_a_killed_write_is_cleaned_up_by_the_next_one_and_its_old_folder_restored(tmp_path):
     """``kill -9`` skips every cleanup: here the writer dies between moving the old folder aside
     and moving the new one in, the worst moment."""

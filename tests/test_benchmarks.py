@@ -40,6 +40,7 @@ def run_main(module, argv, monkeypatch):
     module.main()
 
 
+@pytest.mark.slow
 def test_the_prepared_gpu_check_runs_end_to_end_at_tiny_size_on_cpu(tmp_path, monkeypatch):
     from benchmarks import gpu_check
 
@@ -58,6 +59,7 @@ def test_the_prepared_gpu_check_runs_end_to_end_at_tiny_size_on_cpu(tmp_path, mo
     assert result["chunk_patchwam_clean"]["K10"]["tflop"] < result["chunk_patchwam_noisy"]["K10"]["tflop"]
 
 
+@pytest.mark.slow
 def test_the_paper_scale_cpu_benchmark_runs_at_tiny_size(tmp_path, monkeypatch):
     from benchmarks import paper_scale_cpu
 
@@ -66,6 +68,7 @@ def test_the_paper_scale_cpu_benchmark_runs_at_tiny_size(tmp_path, monkeypatch):
     assert result["noisy"]["forward_s"] > 0 and result["clean"]["cached_step_s"] > 0
 
 
+@pytest.mark.slow
 def test_the_latency_benchmark_counts_fewer_flops_for_the_cached_prefix(tmp_path, monkeypatch):
     from benchmarks import chunk_latency
 
@@ -96,6 +99,7 @@ def test_the_latency_benchmark_counts_fewer_flops_for_the_cached_prefix(tmp_path
     assert noisy["flops"] / clean["flops"] == pytest.approx(clean["cache_bound"], rel=0.1)
 
 
+@pytest.mark.slow
 def test_the_training_throughput_benchmark_times_every_model_precision_and_batch(tmp_path, monkeypatch):
     from benchmarks import train_throughput
 
@@ -112,6 +116,7 @@ def test_the_training_throughput_benchmark_times_every_model_precision_and_batch
     } == {1.0}
 
 
+@pytest.mark.slow
 def test_the_matched_comparison_times_every_model_built_from_the_dataset(tmp_path):
     from helpers import make_dataset
 

@@ -26,6 +26,7 @@ def test_nan_in_a_few_values_is_refused_before_training_naming_the_feature_and_t
         make_policy(tiny_config(), ds_meta=meta)
 
 
+@pytest.mark.slow
 def test_lerobot_train_on_nan_data_stops_before_anything_is_saved(tmp_path, monkeypatch):
     data = make_dataset(tmp_path / "data", length=20, nan_in=("action", 0, 3))
     out = tmp_path / "train"
@@ -137,6 +138,7 @@ def test_a_batch_without_pad_flags_says_so_once(caplog):
     assert sum("no `observation.*_is_pad` flags" in r.message for r in caplog.records) == 1
 
 
+@pytest.mark.slow
 def test_an_output_folder_that_cannot_be_written_is_refused_before_the_first_update(tmp_path, monkeypatch):
     data = make_dataset(tmp_path / "data", length=20)
     (tmp_path / "taken").write_text("a file where the output folder's parent should be")

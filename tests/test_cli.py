@@ -5,6 +5,8 @@ import json
 import pytest
 from helpers import cli, make_dataset, tiny_train_args
 
+pytestmark = pytest.mark.slow  # runs the real CLIs
+
 
 def run(*args):
     return cli(*args).output
@@ -62,7 +64,6 @@ def test_eval_runs_an_aloha_episode(trained, tmp_path):
     assert "pc_success" in info["overall"]
 
 
-@pytest.mark.slow
 def test_eval_refuses_an_override_of_a_field_that_defines_the_trained_model(trained, tmp_path):
     ckpt, _, policy_type, _ = trained
     if policy_type != "patchwam":

@@ -7,6 +7,8 @@ from helpers import observation, policy_features, tiny_policy, training_batch
 from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
 from lerobot_patchwam.patchwam_dual.modeling_patchwam_dual import PatchWAMDualPolicy
 
+pytestmark = pytest.mark.slow  # compiling takes a minute or two on a CPU
+
 
 def tiny_dual(**overrides):
     i, o = policy_features()
@@ -15,7 +17,6 @@ def tiny_dual(**overrides):
     return PatchWAMDualPolicy(cfg)
 
 
-@pytest.mark.slow  # compiling takes a minute or two on a CPU
 @pytest.mark.parametrize(
     "make",
     [tiny_policy, lambda **kw: tiny_policy(prefix_conditioning="clean", **kw), tiny_dual],

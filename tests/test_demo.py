@@ -13,6 +13,8 @@ from lerobot_patchwam.commands.demo import TrainingProgress, parse_training_log
 from lerobot_patchwam.commands.runner import run_logged
 from lerobot_patchwam.world_model.metrics import psnr, ssim
 
+pytestmark = pytest.mark.slow  # runs the real CLIs
+
 BIN = Path(sys.executable).parent
 
 
@@ -61,7 +63,6 @@ def test_metrics_rank_predictions():
     torch.testing.assert_close(ssim(target, target), torch.ones(2))
 
 
-@pytest.mark.slow
 def test_demo_writes_the_report(tmp_path):
     cfg = json.loads((Path(__file__).parents[1] / "configs" / "demo_drawer_open.json").read_text())
     cfg["policy"]["preset"] = "tiny"

@@ -33,6 +33,7 @@ def two_processes(tmp_path_factory):
     return [json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)]
 
 
+@pytest.mark.slow
 def test_each_process_draws_its_own_noise_levels_noise_and_augmentation(two_processes):
     rank0, rank1 = two_processes
     assert len(set(rank0["sigma"])) == 4  # per sample on one process
@@ -41,6 +42,7 @@ def test_each_process_draws_its_own_noise_levels_noise_and_augmentation(two_proc
     assert rank0["x_ref"] != rank1["x_ref"]  # the same frames, augmented differently
 
 
+@pytest.mark.slow
 def test_a_non_finite_loss_on_one_process_stops_every_process(two_processes):
     rank0, rank1 = two_processes
     assert rank1["stopped"].startswith("The training loss is nan")

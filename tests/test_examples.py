@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from helpers import make_dataset, tiny_policy
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_pre_post_processors
@@ -11,6 +12,7 @@ from lerobot.policies.factory import make_pre_post_processors
 EXAMPLES = Path(__file__).parents[1] / "examples"
 
 
+@pytest.mark.slow
 def test_imagine_the_future_writes_the_three_frames(tmp_path):
     data = make_dataset(tmp_path / "data", episodes=1, length=24)
     policy = tiny_policy()

@@ -10,10 +10,11 @@ import torch
 import yaml
 from helpers import BIN, cli, make_dataset, observation, tiny_policy, tiny_train_args
 
+pytestmark = pytest.mark.slow  # runs the real CLIs
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow
 def test_two_fsdp_processes_train_and_save_a_whole_checkpoint(tmp_path):
     config = yaml.safe_load((ROOT / "configs" / "accelerate_fsdp.yaml").read_text())
     assert config["distributed_type"] == "FSDP" and config["mixed_precision"] == "bf16"

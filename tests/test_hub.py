@@ -92,6 +92,7 @@ def predict(path, noise):
     return post(policy.predict_action_chunk(pre(observation()), noise=noise))
 
 
+@pytest.mark.slow
 def test_a_pushed_pca_checkpoint_rebuilds_the_same_policy_on_a_fresh_machine(tmp_path, monkeypatch, capsys):
     data = make_dataset(tmp_path / "data", length=20)
     fit_codec(data, tmp_path / "codec", token_dim=24)
@@ -144,6 +145,7 @@ def test_a_pushed_pca_checkpoint_rebuilds_the_same_policy_on_a_fresh_machine(tmp
     torch.testing.assert_close(predict(REPO, noise), expected)
 
 
+@pytest.mark.slow
 def test_a_push_that_fails_at_the_end_names_the_local_checkpoint(tmp_path, monkeypatch):
     data = make_dataset(tmp_path / "data", length=20)
     StandInHub(tmp_path / "hub", fail=True).install(monkeypatch)
@@ -157,6 +159,7 @@ def test_a_push_that_fails_at_the_end_names_the_local_checkpoint(tmp_path, monke
     assert (local / "model.safetensors").is_file() and (local / "README.md").is_file()
 
 
+@pytest.mark.slow
 def test_a_failed_push_without_a_checkpoint_keeps_everything_a_pushed_model_needs(tmp_path, monkeypatch):
     data = make_dataset(tmp_path / "data", length=20)
     StandInHub(tmp_path / "hub", fail=True).install(monkeypatch)

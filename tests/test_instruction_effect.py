@@ -7,8 +7,9 @@ from lerobot.envs.metaworld import TASK_DESCRIPTIONS
 from benchmarks.instruction_effect import measure
 from lerobot_patchwam.sim.record import record
 
+pytestmark = pytest.mark.slow  # trains a multi-task checkpoint
 
-@pytest.mark.slow
+
 def test_a_trained_multitask_checkpoint_moves_its_actions_when_told_another_task_and_one_task_is_refused(
     tmp_path,
 ):

@@ -25,6 +25,7 @@ def test_mt10_names_metaworlds_ten_tasks_and_lists_expand_and_are_checked():
         resolve_tasks(" , ")
 
 
+@pytest.mark.slow
 def test_two_tasks_go_into_one_dataset_with_lerobots_descriptions(tmp_path):
     root = tmp_path / "ds"
     summary = record("reach-v3,drawer-open-v3", root, episodes=1, image_size=32, progress=False)
@@ -65,6 +66,7 @@ def test_evaluation_episode_length_is_the_longest_demonstration_plus_half():
         evaluation_episode_length(0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("env_type", "task", "other"),
     [

@@ -20,6 +20,7 @@ def run_python(code: str, env: dict | None = None) -> str:
     return proc.stdout
 
 
+@pytest.mark.slow
 def test_importing_the_plugin_leaves_the_environment_unchanged():
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     out = run_python(
@@ -35,6 +36,7 @@ def test_importing_the_plugin_leaves_the_environment_unchanged():
     assert out.strip() == "[]"
 
 
+@pytest.mark.slow
 def test_importing_the_plugin_imports_no_model_simulator_or_plotting_code():
     out = run_python(
         "import sys\n"

@@ -32,6 +32,7 @@ while True:
 """
 
 
+@pytest.mark.slow
 def test_a_training_is_stopped_when_its_budget_is_spent_and_keeps_its_last_checkpoint(tmp_path):
     ckpts = tmp_path / "train" / "checkpoints"
     t = time.monotonic()
@@ -58,6 +59,7 @@ def test_a_training_is_stopped_when_its_budget_is_spent_and_keeps_its_last_check
     assert sorted(d.name for d in ckpts.iterdir() if d.name != "last") == on_disk  # it really stopped
 
 
+@pytest.mark.slow
 def test_a_failing_training_names_its_log_and_one_without_checkpoint_is_refused(tmp_path):
     with pytest.raises(RuntimeError, match=r"(?s)failed \(exit 3\).*a.log.*boom"):
         train_for(
@@ -128,6 +130,7 @@ def run_comparison(argv, monkeypatch, fake):
     policy_comparison.main(argv)
 
 
+@pytest.mark.slow
 def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_seeds(tmp_path, monkeypatch):
     fake = FakeCLIs()
     argv = ["--output", str(tmp_path), "--tasks", "reach-v3", "FetchReach", "--episodes", "1"]
@@ -215,6 +218,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     assert pooled["ACT"]["episodes"] == 4 and pooled["PatchWAM"]["episodes"] == 8  # reach-v3 only
 
 
+@pytest.mark.slow
 def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong_instruction(
     tmp_path, monkeypatch
 ):
@@ -258,6 +262,7 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
     )
 
 
+@pytest.mark.slow
 def test_the_chunk_latency_of_a_saved_checkpoint_is_measured_on_its_own_input_shapes():
     fixture = Path(__file__).parent / "fixtures" / "patchwam_tiny_7576c00"
     assert 0 < timing.chunk_latency(fixture, repeats=2) < 30
@@ -271,6 +276,7 @@ def test_the_pool_weighs_every_task_the_same_however_many_seeds_it_has():
     assert p["ci95"] == pytest.approx(list(stats.wilson_interval(18, 40)))
 
 
+@pytest.mark.slow
 def test_a_published_results_file_restores_its_runs_and_only_under_the_same_protocol(tmp_path, monkeypatch):
     fake = FakeCLIs()
     argv = ["--tasks", "reach-v3", "--models", "ACT", "--episodes", "1", "--image-size", "32"]
@@ -296,6 +302,7 @@ def test_a_published_results_file_restores_its_runs_and_only_under_the_same_prot
     assert not (tmp_path / "c" / "runs").exists()
 
 
+@pytest.mark.slow
 def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protocol(tmp_path, monkeypatch):
     fake = FakeCLIs()
     argv = ["--tasks", "reach-v3", "drawer-open-v3", "--models", "ACT", "--episodes", "1"]

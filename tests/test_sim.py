@@ -17,6 +17,7 @@ def run(*args):
     return cli(*args).output
 
 
+@pytest.mark.slow
 def test_metaworld_expert_succeeds_on_the_default_task():
     env, spec = make_expert_env("drawer-open-v3", 32)
     wins = 0
@@ -32,6 +33,7 @@ def test_metaworld_expert_succeeds_on_the_default_task():
     assert wins == 3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", ["FetchReach", "FetchPush", "FetchPickAndPlace"])
 def test_fetch_experts_succeed(task):
     env, spec = make_expert_env(task, 32)
@@ -47,6 +49,7 @@ def test_fetch_experts_succeed(task):
     assert wins == 3
 
 
+@pytest.mark.slow
 def test_the_zero_action_floor_counts_the_seeds_that_start_solved():
     # seeds 1009 and 1012 place Fetch's object within 5 cm of its goal; 1010 and 1011 do not
     assert zero_action_success("FetchPickAndPlace", 32, episodes=4, start_seed=1009, episode_length=5) == 0.5
@@ -54,6 +57,7 @@ def test_the_zero_action_floor_counts_the_seeds_that_start_solved():
     assert zero_action_success("drawer-open-v3", 32, episodes=1, start_seed=1000, episode_length=20) == 0.0
 
 
+@pytest.mark.slow
 def test_recorder_writes_clean_actions_with_the_task_and_refuses_an_existing_root(tmp_path):
     summary = record(
         "FetchReach", tmp_path / "ds", episodes=2, image_size=32, action_noise=0.3, progress=False
@@ -72,6 +76,7 @@ def test_recorder_writes_clean_actions_with_the_task_and_refuses_an_existing_roo
     assert LeRobotDataset("local/ds", root=tmp_path / "ds").num_episodes == 2  # untouched
 
 
+@pytest.mark.slow
 def test_an_interrupted_recording_leaves_nothing_behind(tmp_path, monkeypatch):
     calls = []
     real_rollout = record_module.rollout
@@ -88,6 +93,7 @@ def test_an_interrupted_recording_leaves_nothing_behind(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_bad_task_name_lists_the_valid_ones(tmp_path):
     proc = cli("patchwam-record", "--task", "drawer-opn", "--root", str(tmp_path / "x"), check=False)
     assert proc.returncode == 2
@@ -99,6 +105,7 @@ def test_bad_task_name_lists_the_valid_ones(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("task", "env_type"), [("drawer-open-v3", "patchwam_metaworld"), ("FetchReach", "patchwam_fetch")]
 )
@@ -164,6 +171,7 @@ def steps_on_stock_metaworld(ckpt, task, steps):
     assert out["action"].shape == (1, steps, 4) and torch.isfinite(out["action"]).all()
 
 
+@pytest.mark.slow
 def test_image_datasets_are_recorded_and_opened_without_probing_a_video_decoder(tmp_path, monkeypatch):
     # Where FFmpeg's libraries are missing, LeRobot's probe logs a long torchcodec traceback; an
     # image-only dataset never decodes video, so neither the recorder nor open_dataset may probe.

@@ -98,7 +98,7 @@ def check_model_fields(saved, config, source: str) -> None:
     ``RUN_FIELDS``: the chunk size, the attention, the image size, the architecture, ...)."""
     from dataclasses import fields
 
-    from .patchwam.configuration_patchwam import RUN_FIELDS
+    from ..patchwam.configuration_patchwam import RUN_FIELDS
 
     def plain(value) -> str:
         return json.dumps(value, default=str, sort_keys=True)  # tuples as lists, enums by name
