@@ -6,7 +6,15 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import CAM, lerobot_train, make_dataset, tiny_policy, training_batch, zero_velocity
+from helpers import (
+    CAM,
+    lerobot_train,
+    make_dataset,
+    tiny_policy,
+    tiny_train_args,
+    training_batch,
+    zero_velocity,
+)
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy
 
@@ -30,15 +38,8 @@ def test_nan_in_a_few_values_is_refused_before_training_naming_the_feature_and_t
 def test_lerobot_train_on_nan_data_stops_before_anything_is_saved(tmp_path, monkeypatch):
     data = make_dataset(tmp_path / "data", length=20, nan_in=("action", 0, 3))
     out = tmp_path / "train"
-    args = [
-        "--policy.type=patchwam",
-        "--policy.preset=tiny",
-        "--policy.push_to_hub=false",
-        "--policy.device=cpu",
-    ]
-    args += ["--dataset.repo_id=local/tiny", f"--dataset.root={data}", "--steps=2", "--batch_size=2"]
     with pytest.raises(ValueError, match=r"`action` in episode\(s\) 0"):
-        lerobot_train(monkeypatch, *args, "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}")
+        lerobot_train(monkeypatch, *tiny_train_args(data, out))
     assert not (out / "checkpoints").exists()
 
 
@@ -143,15 +144,8 @@ def test_an_output_folder_that_cannot_be_written_is_refused_before_the_first_upd
     data = make_dataset(tmp_path / "data", length=20)
     (tmp_path / "taken").write_text("a file where the output folder's parent should be")
     out = tmp_path / "taken" / "train"
-    args = [
-        "--policy.type=patchwam",
-        "--policy.preset=tiny",
-        "--policy.push_to_hub=false",
-        "--policy.device=cpu",
-    ]
-    args += ["--dataset.repo_id=local/tiny", f"--dataset.root={data}", "--steps=2", "--batch_size=2"]
     with pytest.raises(PermissionError, match=r"output folder .*taken/train cannot be written.*--output_dir"):
-        lerobot_train(monkeypatch, *args, "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}")
+        lerobot_train(monkeypatch, *tiny_train_args(data, out))
 
 
 def test_the_output_folder_is_read_from_the_command_line_or_its_config_file(tmp_path):
