@@ -65,9 +65,9 @@ def test_eval_runs_an_aloha_episode(trained, tmp_path):
 
 
 def test_eval_refuses_an_override_of_a_field_that_defines_the_trained_model(trained, tmp_path):
-    ckpt, _, policy_type, _ = trained
-    if policy_type != "patchwam":
-        pytest.skip("one policy type is enough for the refusal")
+    ckpt, _, policy_type, mode = trained
+    if policy_type != "patchwam" or mode:
+        pytest.skip("one checkpoint is enough for the refusal (the check is the same for every type)")
     flags = [f"--policy.path={ckpt}", "--env.type=aloha", "--eval.n_episodes=1", "--policy.device=cpu"]
     proc = cli(
         "lerobot-eval",
