@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, fields
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from ..presets import (
@@ -94,6 +95,7 @@ RUN_FIELDS = frozenset(
     {
         # inference
         "n_action_steps", "num_inference_steps", "time_shift", "compile_sampler", "dtype", "device",
+        "rtc_config",
         # training
         "augmentation", "gradient_checkpointing", "window_stride", "loss_weight_future",
         "loss_weight_action", "optimizer_lr", "optimizer_betas", "optimizer_weight_decay",
@@ -225,6 +227,10 @@ class PatchWAMConfig(PreTrainedConfig):
             once more); what it gains is in ``benchmarks/RESULTS.md``, "Chunk latency". The blocks
             stay compiled: a policy that samples during training (an in-training evaluation) trains
             through them as well, with the same loss.
+        rtc_config: real-time chunking (LeRobot's ``RTCConfig``; beyond the paper): each solver
+            step's action velocity is guided toward the previous chunk's unexecuted actions
+            (``core/realtime.py``). ``lerobot-rollout --inference.type=rtc`` sets it on the loaded
+            policy from its ``--inference.rtc.*`` flags; None (default) samples as the paper does.
         optimizer_lr: AdamW's peak learning rate (the paper gives none; the preset's is ours).
         scheduler_warmup_steps, scheduler_decay_steps, scheduler_decay_lr: LeRobot's cosine decay
             with linear warm-up: the rate rises over the warm-up, falls to ``scheduler_decay_lr`` at
@@ -281,6 +287,7 @@ class PatchWAMConfig(PreTrainedConfig):
     gradient_checkpointing: bool = False
     window_stride: int = 1
     compile_sampler: bool = False
+    rtc_config: RTCConfig | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {

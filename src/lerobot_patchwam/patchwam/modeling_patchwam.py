@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from diffusers import Flux2Transformer2DModel
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.rtc.modeling_rtc import RTCProcessor
 from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
 from torch import Tensor, nn
@@ -42,6 +43,7 @@ from ..core.cameras import check_camera_layout, compose_cameras, resize_to_cells
 from ..core.flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, token_mse
 from ..core.image_codecs import CHECKPOINT_COPY_HINT, PCAPatchCodec, build_image_codec
 from ..core.layout import SequenceLayout
+from ..core.realtime import ChunkGuidance, leftover_actions
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
 from ..presets import TORCH_DTYPES
 from ..training.checks import (
@@ -271,9 +273,18 @@ class PatchWAMModel(nn.Module):
 
     @torch.no_grad()
     def sample(
-        self, text_block: Tensor, mask: Tensor, x_ref: Tensor, num_steps: int, noise: Tensor | None = None
+        self,
+        text_block: Tensor,
+        mask: Tensor,
+        x_ref: Tensor,
+        num_steps: int,
+        noise: Tensor | None = None,
+        guidance: ChunkGuidance | None = None,
     ) -> tuple[Tensor, Tensor | None]:
-        """Denoise ``[x_1 ; u_1] ~ N(0, I)`` jointly with K Euler steps; returns (actions, future tokens)."""
+        """Denoise ``[x_1 ; u_1] ~ N(0, I)`` jointly with K Euler steps; returns (actions, future tokens).
+
+        ``guidance`` (real-time chunking, ``core/realtime.py``) steers each step's action velocity
+        toward the previous chunk's leftover, given in token space."""
         x, u = self._initial_noise(
             x_ref, noise, [tuple(x_ref.shape), self.action_noise_shape(x_ref.shape[0])]
         )
@@ -282,6 +293,8 @@ class PatchWAMModel(nn.Module):
             velocity = lambda z, sigma: self.cached_velocity(prefix, mask, z[0], z[1], sigma)  # noqa: E731
         else:  # the paper's: all tokens at every step, the prefix modulated with the current sigma
             velocity = lambda z, sigma: self.velocity(text_block, mask, x_ref, z[0], z[1], sigma, sigma)  # noqa: E731
+        if guidance is not None:
+            velocity = guidance.guide(velocity)
         x, u = euler_solve(velocity, [x, u], num_steps, self.config.time_shift)
         with full_precision(u):
             actions = self.decode_actions(u.float())
@@ -359,6 +372,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
         )
         self._blocks_compiled = False
         self._warned_no_pad_flags = False
+        self.init_rtc_processor()
         self.reset()
 
     @classmethod
@@ -537,20 +551,72 @@ class PatchWAMPolicy(PreTrainedPolicy):
         limit = max(torch._dynamo.config.recompile_limit, 8 * blocks)
         return torch._dynamo.config.patch(recompile_limit=limit)
 
+    # ---- real-time chunking (LeRobot's RTC; core/realtime.py) ----------------------------------
+    def supports_rtc(self) -> bool:
+        return True
+
+    def init_rtc_processor(self) -> None:
+        """LeRobot's ``RTCProcessor`` for ``config.rtc_config`` (``lerobot-rollout --inference.type=rtc``
+        sets the config on the loaded policy and calls this), or none."""
+        rtc = self.config.rtc_config
+        self.rtc_processor = RTCProcessor(rtc) if rtc is not None else None
+
+    def _rtc_enabled(self) -> bool:
+        return self.config.rtc_config is not None and self.config.rtc_config.enabled
+
+    def _chunk_guidance(self, leftover, inference_delay, execution_horizon, x_ref: Tensor):
+        """The guidance of one chunk, or None (no leftover yet, or RTC configured but disabled)."""
+        if leftover is None:
+            return None
+        if self.config.rtc_config is None:
+            raise ValueError(
+                "`prev_chunk_left_over` was given but real-time chunking is not configured: set "
+                "`policy.config.rtc_config = RTCConfig()` and call `policy.init_rtc_processor()` "
+                "(`lerobot-rollout --inference.type=rtc` does both)."
+            )
+        if not self._rtc_enabled():
+            return None  # LeRobot's semantics: the RTC engine without guidance
+        c = self.config
+        actions = leftover_actions(leftover, x_ref.shape[0], c.chunk_size, c.action_feature.shape[0])
+        with full_precision(actions):
+            tokens = self.model.encode_actions(actions.to(x_ref.device)).float()
+        return ChunkGuidance(self.rtc_processor, tokens, int(inference_delay or 0), execution_horizon)
+
     @torch.no_grad()
-    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
-        """(B, H, A) normalised actions; the predicted future-frame tokens go to ``last_future_tokens``."""
+    def predict_action_chunk(
+        self,
+        batch: dict[str, Tensor],
+        noise: Tensor | None = None,
+        *,
+        inference_delay: int | None = None,
+        prev_chunk_left_over: Tensor | None = None,
+        execution_horizon: int | None = None,
+    ) -> Tensor:
+        """(B, H, A) normalised actions; the predicted future-frame tokens go to ``last_future_tokens``.
+
+        With real-time chunking on (``config.rtc_config``), ``prev_chunk_left_over`` (the previous
+        chunk's unexecuted normalised actions) guides the first ``inference_delay`` actions toward it
+        and the next ones, up to ``execution_horizon``, with decaying weight, as LeRobot's RTC engine
+        calls it."""
         with self.compute_precision(), self.compiled_sampling():
             text_block, mask, x_ref, current = self._prefix(batch)
+            guidance = self._chunk_guidance(prev_chunk_left_over, inference_delay, execution_horizon, x_ref)
             actions, future = self.model.sample(
-                text_block, mask, x_ref, self.config.num_inference_steps, noise
+                text_block, mask, x_ref, self.config.num_inference_steps, noise, guidance
             )
         self.last_future_tokens = future
         self._last_reference = (x_ref, current)
         return actions
 
     @torch.no_grad()
-    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None, **kwargs) -> Tensor:
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        if self._rtc_enabled():
+            raise ValueError(
+                "Real-time chunking is on (`config.rtc_config`), and it needs the chunk-level interface: "
+                "call `predict_action_chunk(batch, inference_delay=..., prev_chunk_left_over=...)`, as "
+                "`lerobot-rollout --inference.type=rtc` does, or set `config.rtc_config = None` for "
+                "`select_action`."
+            )
         if not self._action_queue:
             chunk = self.predict_action_chunk(batch, noise=noise)[:, : self.config.n_action_steps]
             self._action_queue.extend(chunk.transpose(0, 1))

@@ -74,11 +74,15 @@ class PatchWAMDualModel(PatchWAMModel):
         return self.expert_solver(prefix, mask)(u, sigma_u)
 
     @torch.no_grad()
-    def sample(self, text_block, mask, x_ref, num_steps, noise=None) -> tuple[Tensor, None]:
-        """The backbone once on the prefix at noise level 0, then K Euler steps of the expert alone."""
+    def sample(self, text_block, mask, x_ref, num_steps, noise=None, guidance=None) -> tuple[Tensor, None]:
+        """The backbone once on the prefix at noise level 0, then K Euler steps of the expert alone
+        (with ``guidance``, real-time chunking on the expert's actions)."""
         step = self.expert_solver(self.cache_prefix(text_block, mask, x_ref), mask)
         (u,) = self._initial_noise(x_ref, noise, [self.action_noise_shape(x_ref.shape[0])])
-        (u,) = euler_solve(lambda z, sigma: [step(z[0], sigma)], [u], num_steps, self.config.time_shift)
+        velocity = lambda z, sigma: [step(z[0], sigma)]  # noqa: E731
+        if guidance is not None:
+            velocity = guidance.guide(velocity)
+        (u,) = euler_solve(velocity, [u], num_steps, self.config.time_shift)
         return u, None
 
 
