@@ -1,4 +1,5 @@
 # The two commands of the README: `make demo` (the main job) and `make test` (everything, as CI runs it);
+# `make test` runs on two processes, each test file in one (so a module's fixtures are built once);
 # `make test-fast` leaves out the tests marked slow (those that run CLIs or trainings), on two processes.
 VENV ?= .venv
 export OMP_NUM_THREADS ?= 1
@@ -16,7 +17,7 @@ demo: $(VENV)/.installed
 	$(VENV)/bin/patchwam-demo --output outputs/demo
 
 test: $(VENV)/.installed
-	$(VENV)/bin/python -m pytest
+	$(VENV)/bin/python -m pytest -n 2 --dist loadfile
 
 test-fast: $(VENV)/.installed
 	$(VENV)/bin/python -m pytest -m "not slow" -n 2

@@ -176,3 +176,16 @@ def test_codec_detail_reports_the_error_tail_falling_to_zero_at_full_width(tmp_p
     from PIL import Image
 
     assert Image.open(tmp_path / "out" / "frames.png").size == (2 * 32, 4 * 32)  # 2 frames; 1 + 3 rows
+
+
+def test_the_rtc_benchmark_separates_boundary_jumps_from_those_inside_chunks():
+    import numpy as np
+
+    from benchmarks.rtc_chunking import jumps
+
+    actions = np.zeros((10, 4))
+    actions[4:] = 1.0  # one chunk switch at step 4: a jump of 1 there, none elsewhere
+    actions[7:] += 0.1  # a change of 0.1 inside the second chunk
+    boundary, inside = jumps({"actions": actions, "boundaries": [4]})
+    assert boundary == [1.0]
+    assert sorted(inside) == [0.0] * 7 + [pytest.approx(0.1)]
