@@ -47,6 +47,7 @@ def test_importing_the_plugin_imports_no_model_simulator_or_plotting_code():
     )
     added = out.split()
     assert "lerobot_patchwam.patchwam.configuration_patchwam" in added  # the registration itself
+    assert "lerobot_patchwam.sim.config_metaworld_robot" in added  # --robot.type=patchwam_metaworld
     heavy = (
         "mujoco",
         "metaworld",
