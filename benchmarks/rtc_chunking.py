@@ -30,6 +30,7 @@ import argparse
 import json
 import platform
 import time
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -67,26 +68,18 @@ def cost(args) -> dict:
             guided = lambda p=policy: p.predict_action_chunk(  # noqa: E731
                 dict(obs), inference_delay=4, prev_chunk_left_over=leftover
             )
-            calls += [(plain, _null), (guided, _null)]
+            calls += [(plain, nullcontext), (guided, nullcontext)]
             rows.append({"prefix": mode, "K": K})
     processor = RTCProcessor(rtc_config())
     u, v = torch.randn(1, CHUNK, 48), torch.randn(1, CHUNK, 48)
     tokens = torch.randn(1, CHUNK - EXEC_INTERVAL, 48)
     guidance_only = lambda: processor.denoise_step(u, tokens, 4, 0.5, lambda x: v)  # noqa: E731
-    calls.append((guidance_only, _null))
+    calls.append((guidance_only, nullcontext))
     times = timed_interleaved(calls, args.repeats)
     for i, row in enumerate(rows):
         (p50, p90), (g50, g90) = times[2 * i], times[2 * i + 1]
         row.update(plain_p50_s=p50, plain_p90_s=p90, rtc_p50_s=g50, rtc_p90_s=g90, ratio_p50=g50 / p50)
     return {"rows": rows, "guidance_alone_p50_s": times[-1][0], "repeats": args.repeats}
-
-
-class _null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 # ---------------------------------------------------------------------------------------------
@@ -183,7 +176,9 @@ def robot(args) -> dict:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("part", choices=["cost", "robot"])
     parser.add_argument("--output", type=Path, default=Path("outputs/rtc"))
     parser.add_argument("--repeats", type=int, default=10)

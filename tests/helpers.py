@@ -81,6 +81,16 @@ def lerobot_train(monkeypatch, *args):
     train()
 
 
+def lerobot_eval(monkeypatch, *args):
+    """``lerobot-eval ARGS`` in this process (its console script's ``main``)."""
+    import sys
+
+    from lerobot.scripts.lerobot_eval import main
+
+    monkeypatch.setattr(sys, "argv", ["lerobot-eval", *args])
+    main()
+
+
 def zero_velocity(text_block, mask, x_ref, x, u, *sigmas):
     """A stand-in for ``PatchWAMModel.velocity`` that predicts zero: isolates the loss and the solver
     from the network."""

@@ -189,3 +189,24 @@ def test_the_rtc_benchmark_separates_boundary_jumps_from_those_inside_chunks():
     boundary, inside = jumps({"actions": actions, "boundaries": [4]})
     assert boundary == [1.0]
     assert sorted(inside) == [0.0] * 7 + [pytest.approx(0.1)]
+
+
+def test_the_lora_memory_figure_counts_what_lora_trains_and_holds_at_tiny_size(tmp_path, monkeypatch):
+    from benchmarks import lora_memory
+
+    run_main(lora_memory, ["--backbone", "tiny", "--output", str(tmp_path / "lora.json")], monkeypatch)
+    rows = {(r["model"], r["method"]): r for r in json.loads((tmp_path / "lora.json").read_text())["rows"]}
+    for kind in ("patchwam", "patchwam_dual"):
+        full, r16, r64 = rows[kind, "full"], rows[kind, "lora r=16"], rows[kind, "lora r=64"]
+        bf16 = rows[kind, "lora r=16, bf16 base"]
+        assert full["trainable_parameters"] == full["parameters"]
+        assert r16["trainable_parameters"] == r16["lora"] + r16["trained_in_full"] < full["parameters"]
+        assert r64["lora"] == 4 * r16["lora"]  # LoRA's parameters grow with the rank
+        assert r16["gradients_gb"] < full["gradients_gb"] and bf16["weights_gb"] < r16["weights_gb"]
+        # a frozen layer saves no input for its backward pass: LoRA keeps less than full fine-tuning
+        assert r16["activations_gb"] < full["activations_gb"]
+        assert full["activations_checkpointed_gb"] < full["activations_gb"]
+    assert (
+        rows["patchwam_dual", "lora r=16"]["trained_in_full"]
+        > rows["patchwam", "lora r=16"]["trained_in_full"]
+    )

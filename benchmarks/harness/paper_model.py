@@ -40,6 +40,24 @@ def random_transformer(backbone: str, dtype: torch.dtype, device) -> Flux2Transf
 
 def build(kind: str, mode: str, backbone: str, dtype: torch.dtype, device) -> PatchWAMModel:
     """``kind``: ``patchwam`` or ``patchwam_dual``; ``mode``: its ``prefix_conditioning``."""
+    cfg, model_cls, layout = _config(kind, mode, backbone, device)
+    model = model_cls(cfg, random_transformer(backbone, dtype, device), layout, STATE_DIM, ACTION_DIM)
+    return model.to(device=device, dtype=dtype)
+
+
+def build_on_meta(kind: str, backbone: str, mode: str = "noisy") -> PatchWAMModel:
+    """The model of :func:`build` with every parameter on the meta device (shapes, no memory, no
+    values; accelerate's ``init_empty_weights``): for counting parameters and the bytes a training
+    step saves, in seconds at paper size. Its parameters are float32, as the package keeps them."""
+    from accelerate import init_empty_weights
+
+    cfg, model_cls, layout = _config(kind, mode, backbone, "cpu")
+    with init_empty_weights():
+        transformer = Flux2Transformer2DModel(**backbone_config(backbone, TOKEN_DIM, TEXT_DIM))
+        return model_cls(cfg, transformer, layout, STATE_DIM, ACTION_DIM)
+
+
+def _config(kind: str, mode: str, backbone: str, device):
     slots, grid, expert_width = SIZES[backbone]
     features = {
         "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 16 * grid[0], 16 * grid[1])),
@@ -55,9 +73,7 @@ def build(kind: str, mode: str, backbone: str, dtype: torch.dtype, device) -> Pa
     cfg = config_cls(
         input_features=features, output_features=outputs, device=str(device), max_text_tokens=slots, **extra
     )
-    layout = SequenceLayout(slots, grid, cfg.chunk_size, cfg.attention)
-    model = model_cls(cfg, random_transformer(backbone, dtype, device), layout, STATE_DIM, ACTION_DIM)
-    return model.to(device=device, dtype=dtype)
+    return cfg, model_cls, SequenceLayout(slots, grid, cfg.chunk_size, cfg.attention)
 
 
 def inputs(model: PatchWAMModel, batch: int, device, text_length: int | None = None) -> dict:

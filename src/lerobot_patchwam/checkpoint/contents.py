@@ -18,9 +18,8 @@ import json
 import os
 from pathlib import Path
 
-from lerobot.utils.constants import ACTION, OBS_STATE
 from safetensors import SafetensorError
-from safetensors.torch import load_model
+from safetensors.torch import load_file, load_model
 from torch import nn
 
 from ..training.checks import listed
@@ -33,10 +32,33 @@ def _examples(keys: list[str]) -> str:
     return listed(sorted(keys), 5, quote=True)
 
 
-def load_weights_strictly(policy: nn.Module, model_file: str | Path, device: str, policy_type: str) -> None:
-    """Load ``model_file`` into ``policy``; any missing, unexpected or reshaped key is an error."""
+def load_weights_strictly(
+    policy: nn.Module,
+    model_file: str | Path,
+    device: str,
+    policy_type: str,
+    reinitialise: tuple[str, ...] = (),
+) -> list[str]:
+    """Load ``model_file`` into ``policy``; any missing, unexpected or reshaped key is an error, except
+    under the ``reinitialise`` prefixes (a new embodiment: ``checkpoint/embodiment.py``): a prefix
+    any of whose tensors changed shape keeps the policy's fresh initialisation as a whole (its bias
+    too). Returns the keys so kept."""
+    kept: list[str] = []
     try:
-        missing, unexpected = load_model(policy, model_file, strict=False, device=device)
+        if reinitialise:
+            state, own = load_file(model_file, device=device), policy.state_dict()
+            changed = {
+                p
+                for p in reinitialise
+                for k, t in state.items()
+                if k.startswith(p) and k in own and tuple(t.shape) != tuple(own[k].shape)
+            }
+            kept = sorted(k for k in own if k.startswith(tuple(changed)))
+            fitting = {k: t for k, t in state.items() if k not in kept}
+            missing, unexpected = policy.load_state_dict(fitting, strict=False)
+            missing = [k for k in missing if k not in kept]
+        else:
+            missing, unexpected = load_model(policy, model_file, strict=False, device=device)
     except (SafetensorError, OSError) as err:
         raise OSError(
             f"Could not read the weights {model_file}: {type(err).__name__}: {err}. The file is empty, "
@@ -70,27 +92,7 @@ def load_weights_strictly(policy: nn.Module, model_file: str | Path, device: str
             "(another policy type, or an edited field such as num_layers): use the config.json saved with "
             "these weights; the policy is not run with random weights."
         )
-
-
-def check_features_match(saved, config, source: str) -> None:
-    """The features a checkpoint was trained with (``saved``) against those it is loaded for.
-
-    ``lerobot-eval`` replaces the checkpoint's output features with the environment's, and
-    ``lerobot-train --policy.path`` with the dataset's: an action (or state) of another size would
-    otherwise run with the wrong normalisation or fail deep in LeRobot's unnormaliser.
-    """
-    for key, kind, saved_features, features in (
-        (ACTION, "action", saved.output_features, config.output_features),
-        (OBS_STATE, "state", saved.input_features, config.input_features),
-    ):
-        old, new = saved_features.get(key), (features or {}).get(key)
-        if old is not None and new is not None and tuple(old.shape) != tuple(new.shape):
-            raise ValueError(
-                f"The checkpoint {source} was trained with `{key}` of shape {tuple(old.shape)}, but the "
-                f"environment or dataset it is being used with gives `{key}` of shape {tuple(new.shape)}. "
-                f"A policy only runs on the {kind} space it was trained on: evaluate it on that robot and "
-                "task (the training dataset's), or train a policy for this one."
-            )
+    return kept
 
 
 def check_model_fields(saved, config, source: str) -> None:

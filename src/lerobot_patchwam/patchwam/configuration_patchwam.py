@@ -100,7 +100,7 @@ RUN_FIELDS = frozenset(
         "augmentation", "gradient_checkpointing", "window_stride", "loss_weight_future",
         "loss_weight_action", "optimizer_lr", "optimizer_betas", "optimizer_weight_decay",
         "optimizer_grad_clip_norm", "scheduler_warmup_steps", "scheduler_decay_steps",
-        "scheduler_decay_lr", "use_amp", "use_peft",
+        "scheduler_decay_lr", "use_amp", "use_peft", "new_embodiment", "peft_base_dtype",
         # where the frozen parts come from (the weights come from the checkpoint)
         "pretrained_backbone", "pretrained_backbone_subfolder", "vae_path", "vae_subfolder",
         "text_encoder_path", "text_encoder_subfolder", "tokenizer_subfolder",
@@ -231,6 +231,17 @@ class PatchWAMConfig(PreTrainedConfig):
             step's action velocity is guided toward the previous chunk's unexecuted actions
             (``core/realtime.py``). ``lerobot-rollout --inference.type=rtc`` sets it on the loaded
             policy from its ``--inference.rtc.*`` flags; None (default) samples as the paper does.
+        new_embodiment: fine-tune a checkpoint (``lerobot-train --policy.path=CKPT``) on a dataset
+            whose state or action size differs from the checkpoint's (beyond the paper): every
+            weight whose shape still fits is loaded, and what depends on the sizes starts afresh
+            (the state projection; a ``learned_linear`` codec; the dual control's action embedding
+            and readout), with the processors and normalisation statistics built from the new
+            dataset. The cameras and the composed ``image_size`` stay the checkpoint's.
+            Default off: a size mismatch is refused. See ``docs/fine_tuning.md``.
+        peft_base_dtype: under LeRobot's PEFT fine-tuning (``--peft.*``), hold the frozen FLUX.2
+            transformer weights in this dtype (``bfloat16``; needs ``dtype=bfloat16``), while the
+            adapters and the modules trained in full stay float32. Default ``None``: the frozen base
+            stays float32. Beyond the paper (which fine-tunes in full).
         optimizer_lr: AdamW's peak learning rate (the paper gives none; the preset's is ours).
         scheduler_warmup_steps, scheduler_decay_steps, scheduler_decay_lr: LeRobot's cosine decay
             with linear warm-up: the rate rises over the warm-up, falls to ``scheduler_decay_lr`` at
@@ -288,6 +299,8 @@ class PatchWAMConfig(PreTrainedConfig):
     window_stride: int = 1
     compile_sampler: bool = False
     rtc_config: RTCConfig | None = None
+    new_embodiment: bool = False
+    peft_base_dtype: str | None = None
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -355,6 +368,13 @@ class PatchWAMConfig(PreTrainedConfig):
             raise ConfigError(
                 f"The `wordllama` text encoder is 256 wide and can be cut to {list(WORDLLAMA_WIDTHS)}; "
                 f"got `text_width`={self.text_width} (for example `--policy.text_width=256`)."
+            )
+        if self.peft_base_dtype is not None and not self.peft_base_dtype == self.dtype == "bfloat16":
+            raise ConfigError(
+                f"`peft_base_dtype` holds the frozen base of a PEFT fine-tune in bfloat16, got "
+                f"`peft_base_dtype`={self.peft_base_dtype!r} with `dtype`={self.dtype!r}: the frozen weights "
+                "are then multiplied under bf16 autocast, so set `--policy.peft_base_dtype=bfloat16 "
+                "--policy.dtype=bfloat16`, or leave `peft_base_dtype` unset (a float32 base)."
             )
         if self.n_action_steps > self.chunk_size:
             raise ConfigError(

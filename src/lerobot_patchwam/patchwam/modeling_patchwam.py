@@ -28,11 +28,11 @@ from torch import Tensor, nn
 from ..checkpoint.contents import (
     CODEC_FOLDER,
     bundled_codec,
-    check_features_match,
     check_model_fields,
     load_weights_strictly,
     save_codec,
 )
+from ..checkpoint.embodiment import SIZE_DEPENDENT, finish_new_embodiment, resolve_embodiment
 from ..checkpoint.hub import check_push, failed_push
 from ..checkpoint.model_card import model_card, training_command
 from ..core.action_patch import ActionPatchCodec, LearnedLinearCodec, replication_factor
@@ -46,6 +46,7 @@ from ..core.layout import SequenceLayout
 from ..core.realtime import ChunkGuidance, leftover_actions
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
 from ..presets import TORCH_DTYPES
+from ..training.adapters import check_peft_config, default_peft_targets, hold_frozen_base
 from ..training.checks import (
     check_finite_loss,
     check_finite_weights,
@@ -63,6 +64,8 @@ from .configuration_patchwam import ConfigError, PatchWAMConfig
 _LOADING_CHECKPOINT = contextvars.ContextVar("patchwam_loading_checkpoint", default=False)
 # Set while a saved policy is being loaded: the folder of the `pca` codec saved with it, if any.
 _CHECKPOINT_CODEC = contextvars.ContextVar("patchwam_checkpoint_codec", default=None)
+# Set while a checkpoint is loaded onto a new embodiment: the key prefixes that may change shape.
+_REINITIALISE = contextvars.ContextVar("patchwam_reinitialise", default=())
 
 
 def _hub_kwargs(kwargs: dict) -> dict:
@@ -251,7 +254,7 @@ class PatchWAMModel(nn.Module):
             "loss_x": loss_x.sum() / has_future.sum().clamp(min=1),  # over real future frames
             "loss_u": loss_u.mean(),
         }
-        if isinstance(getattr(self, "codec", None), LearnedLinearCodec):
+        if c.interface == "learned_linear":  # (the config, not the codec's class: PEFT may wrap it)
             # The flow loss lives in token space and never reaches a learned decoder; the paper does
             # not say how its decoder is trained, so it regresses D(E(a)) onto a (zero at init).
             with full_precision(u0):
@@ -378,9 +381,10 @@ class PatchWAMPolicy(PreTrainedPolicy):
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path, *, config: PatchWAMConfig | None = None, **kwargs):
         saved = PreTrainedConfig.from_pretrained(pretrained_name_or_path, **_hub_kwargs(kwargs))
+        source, changes = str(pretrained_name_or_path), {}
         if config is not None:  # lerobot-eval's env features, or lerobot-train's dataset features
-            check_features_match(saved, config, str(pretrained_name_or_path))
-            check_model_fields(saved, config, str(pretrained_name_or_path))
+            changes = resolve_embodiment(saved, config, kwargs.get("dataset_meta"), source)
+            check_model_fields(saved, config, source)
         codec = None
         if (config or saved).image_codec == "pca":
             codec = bundled_codec(pretrained_name_or_path, **kwargs)
@@ -390,18 +394,25 @@ class PatchWAMPolicy(PreTrainedPolicy):
                     f"(`config.json` and `diffusion_pytorch_model.safetensors`), the frame codec it was "
                     f"trained with (fingerprint {saved.image_codec_fingerprint}). {CHECKPOINT_COPY_HINT}"
                 )
-        tokens = _LOADING_CHECKPOINT.set(True), _CHECKPOINT_CODEC.set(codec)
+        reinitialise = tuple(SIZE_DEPENDENT) if changes else ()
+        tokens = _LOADING_CHECKPOINT.set(True), _CHECKPOINT_CODEC.set(codec), _REINITIALISE.set(reinitialise)
         try:
-            return super().from_pretrained(pretrained_name_or_path, config=config or saved, **kwargs)
+            policy = super().from_pretrained(pretrained_name_or_path, config=config or saved, **kwargs)
         finally:
-            _LOADING_CHECKPOINT.reset(tokens[0])
-            _CHECKPOINT_CODEC.reset(tokens[1])
+            for var, token in zip((_LOADING_CHECKPOINT, _CHECKPOINT_CODEC, _REINITIALISE), tokens):
+                var.reset(token)
+        policy._base_checkpoint, policy._embodiment_changes = source, changes
+        if changes:
+            finish_new_embodiment(policy, changes, policy._reinitialised, source)
+        return policy
 
     @classmethod
     def _load_as_safetensor(cls, model, model_file: str, map_location: str, strict: bool):
         # Always strict (LeRobot's default is not): the frozen encoders are outside the state dict,
-        # so a key that is missing or unexpected means config and weights are of different models.
-        load_weights_strictly(model, model_file, resolve_safetensors_device(map_location), model.name)
+        # so a key that is missing or unexpected means config and weights are of different models;
+        # only a new embodiment's size-dependent weights may differ in shape (they start afresh).
+        device, reinitialise = resolve_safetensors_device(map_location), _REINITIALISE.get()
+        model._reinitialised = load_weights_strictly(model, model_file, device, model.name, reinitialise)
         return model
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
@@ -478,6 +489,50 @@ class PatchWAMPolicy(PreTrainedPolicy):
         current = self._compose(batch, 0 if timed else None)
         return text_block, mask, self._encode_frame(current), current
 
+    # ---- LeRobot's PEFT fine-tuning (training/adapters.py) ------------------------------------
+    _base_checkpoint: str | None = None  # the checkpoint the weights were loaded from
+    _embodiment_changes: dict | None = None  # the sizes that differ from it (--policy.new_embodiment)
+    _reinitialised: tuple[str, ...] | list[str] = ()  # the weights that did not come from it
+    _base_held = False  # peft_base_dtype applied
+
+    def _get_default_peft_targets(self) -> dict:
+        return default_peft_targets(self.model)
+
+    def _validate_peft_config(self, peft_config) -> None:
+        # LeRobot's reads `config.pretrained_path`, which a new embodiment clears (its processors come
+        # from the dataset): the checkpoint is the one the weights were read from.
+        check_peft_config(peft_config, self._base_checkpoint, list(self._reinitialised))
+
+    def wrap_with_peft(self, peft_config=None, peft_cli_overrides: dict | None = None):
+        """LeRobot's, with the adapter's base named by the checkpoint the weights came from, and
+        ``new_embodiment`` kept in the adapter's config where that base has other sizes, so that
+        ``lerobot-eval`` and ``lerobot-rollout`` load the base as training did."""
+        if self._base_checkpoint:
+            self.name_or_path = self._base_checkpoint  # PEFT's `base_model_name_or_path`
+        peft_model = super().wrap_with_peft(peft_config=peft_config, peft_cli_overrides=peft_cli_overrides)
+        if self._embodiment_changes:
+            self.config.new_embodiment = True
+        return peft_model
+
+    def _hold_frozen_base(self) -> None:
+        """``peft_base_dtype``: at the first training step, the frozen FLUX.2 weights go to bf16. That
+        step is the one point that both a fresh PEFT run (``wrap_with_peft``) and a resumed one
+        (LeRobot's ``PeftModel.from_pretrained``, with no hook after it) pass once PEFT has marked
+        what trains: before, what is frozen is not known (``--peft.full_training_modules`` may name a
+        transformer module, whose trained copy must stay float32)."""
+        dtype = self.config.peft_base_dtype
+        if dtype is None or self._base_held or not self.training:
+            return
+        if not self.config.use_peft:
+            raise ConfigError(
+                f"`--policy.peft_base_dtype={dtype}` holds the frozen base of a PEFT fine-tune, but this "
+                "policy trains in full (no `--peft.*`): its master weights stay float32. Add `--peft.r=16` "
+                "(LoRA) or drop `--policy.peft_base_dtype`."
+            )
+        saved = hold_frozen_base(self.model.backbone.transformer, TORCH_DTYPES[dtype])
+        self._base_held = True
+        logging.info("The frozen FLUX.2 weights are held in %s: %.3g GB less memory.", dtype, saved / 1024**3)
+
     # ---- LeRobot interface -------------------------------------------------------------------
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
@@ -494,6 +549,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
         return torch.autocast(device_type=device, dtype=dtype, enabled=dtype != torch.float32)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        self._hold_frozen_base()
         with self.compute_precision():
             return self._forward(batch)
 

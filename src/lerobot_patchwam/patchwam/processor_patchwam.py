@@ -41,7 +41,9 @@ class PatchWAMFeatureCheckStep(ObservationProcessorStep):
         if state is not None and self.state_dim is not None and state.shape[-1] != self.state_dim:
             raise ValueError(
                 f"The observation's `{OBS_STATE}` has {state.shape[-1]} values, but this policy was trained "
-                f"with {self.state_dim}: it runs only on the robot (and environment) it was trained on."
+                f"with {self.state_dim}: it runs only on the robot (and environment) it was trained on. To move "
+                "it to this robot, fine-tune it on a dataset recorded there with `lerobot-train "
+                "--policy.path=CKPT --policy.new_embodiment=true`."
             )
         missing = [k for k in self.camera_keys if k not in observation]
         if missing:
