@@ -106,14 +106,14 @@ def episode(policy, pre, post, env, seed: int, delay: int, rtc: bool, length: in
     queue.merge(*infer(raw, None), 0)  # the first chunk: the robot waits for it
     pending, actions, boundaries, success = None, [], [], False
     for t in range(length):
-        if pending is None and queue.qsize() <= CHUNK - EXEC_INTERVAL:
-            leftover = queue.get_left_over()
-            leftover = _normalize_prev_actions_length(leftover, CHUNK - EXEC_INTERVAL)
-            pending = (t + delay, *infer(raw, leftover), queue.get_action_index())
         if pending is not None and t == pending[0]:
             queue.merge(pending[1], pending[2], delay, pending[3])
             boundaries.append(t)
             pending = None
+        if pending is None and queue.qsize() <= CHUNK - EXEC_INTERVAL:  # (at once after a merge at d = 8)
+            leftover = queue.get_left_over()
+            leftover = _normalize_prev_actions_length(leftover, CHUNK - EXEC_INTERVAL)
+            pending = (t + delay, *infer(raw, leftover), queue.get_action_index())
         action = queue.get()
         actions.append(action.numpy())
         raw, _, terminated, truncated, info = env.step(action.numpy())

@@ -120,7 +120,7 @@ def test_lerobot_rollout_runs_the_model_cards_command_on_the_simulated_robot(che
     assert f"--rename_map={json.dumps(RENAME)}" in flags
     duration, fps = 1, 80
     kept = [f for f in flags if not f.startswith(("--policy.path=", "--strategy.type=", "--duration="))]
-    cli(
+    proc = cli(
         "lerobot-rollout",
         *kept,
         f"--policy.path={ckpt}",
@@ -138,6 +138,8 @@ def test_lerobot_rollout_runs_the_model_cards_command_on_the_simulated_robot(che
         "--dataset.push_to_hub=false",
         "--dataset.no_stamp=true",
     )
+    # LeRobot's RTC thread logs a failed guided chunk and goes on: none may have failed
+    assert "RTC inference error" not in proc.output and "Fatal error in RTC thread" not in proc.output
     ds = open_dataset(tmp_path / "rollout", repo_id="local/rollout_sim")
     assert ds.meta.robot_type == "patchwam_metaworld"
     assert ds.meta.features["action"]["names"] == list(ACTION_NAMES)
