@@ -48,6 +48,7 @@ from torch.autograd.graph import saved_tensors_hooks
 
 from lerobot_patchwam.training.adapters import default_peft_targets
 
+from . import memory_table
 from .harness.paper_model import TEXT_DIM, TOKEN_DIM, build_on_meta
 
 GB = 1024**3
@@ -100,16 +101,13 @@ def efficient_attention(query, key, value, attn_mask=None, dropout_p=0.0, is_cau
     return out[0]
 
 
-class SavedBytes:
-    """Bytes of the tensors autograd saves, attributed to the block being run (memory_table.py's
-    counter; weights are told by identity, as meta tensors share no address)."""
+class SavedBytes(memory_table.SavedBytes):
+    """memory_table.py's counter of the bytes autograd saves, per block, for meta tensors: weights are
+    told by identity (meta tensors share no address), an expanded tensor by its storage."""
 
     def __init__(self, parameters):
+        super().__init__([])
         self.weights = {id(p) for p in parameters}
-        self.per_block: list[int] = []
-        self.inputs: list[int] = []
-        self.outside = 0
-        self.current: int | None = None
 
     def pack(self, t: torch.Tensor):
         if id(t) in self.weights or (t._base is not None and id(t._base) in self.weights):
@@ -123,17 +121,7 @@ class SavedBytes:
 
     @contextmanager
     def watching(self, blocks):
-        def pre(module, args, kwargs):
-            self.current = len(self.per_block)
-            self.per_block.append(0)
-            tensors = [a for a in (*args, *kwargs.values()) if isinstance(a, torch.Tensor)]
-            self.inputs.append(sum(a.numel() * a.element_size() for a in tensors[:2]))
-
-        def post(module, args, kwargs, output):
-            self.current = None
-
-        hooks = [h for b in blocks for h in (b.register_forward_pre_hook(pre, with_kwargs=True),
-                                             b.register_forward_hook(post, with_kwargs=True))]  # fmt: skip
+        hooks = self.watch(blocks)
         try:
             with (
                 saved_tensors_hooks(self.pack, lambda _: None),

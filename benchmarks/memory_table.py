@@ -50,7 +50,9 @@ class SavedBytes:
             self.per_block[self.current] += n
         return None  # keep the size only: nothing is held for a backward pass that never runs
 
-    def watch(self, blocks) -> None:
+    def watch(self, blocks) -> list:
+        """Attribute what each block saves to it; returns the hooks' handles."""
+        handles = []
         for block in blocks:
 
             def pre(module, args, kwargs):
@@ -62,8 +64,9 @@ class SavedBytes:
             def post(module, args, kwargs, output):
                 self.current = None
 
-            block.register_forward_pre_hook(pre, with_kwargs=True)
-            block.register_forward_hook(post, with_kwargs=True)
+            handles.append(block.register_forward_pre_hook(pre, with_kwargs=True))
+            handles.append(block.register_forward_hook(post, with_kwargs=True))
+        return handles
 
 
 def activations(backbone: str, kind: str) -> dict:
