@@ -4,14 +4,13 @@ process stops all of them instead of leaving the others waiting (two CPU process
 FSDP in bf16 the gradients are reduced in fp32."""
 
 import json
-import socket
 import subprocess
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 import torch
-from helpers import BIN, CLI_ENV
+from helpers import BIN, CLI_ENV, free_port
 
 WORKER = Path(__file__).parent / "distributed_worker.py"
 
@@ -19,9 +18,7 @@ WORKER = Path(__file__).parent / "distributed_worker.py"
 @pytest.fixture(scope="module")
 def two_processes(tmp_path_factory):
     out = tmp_path_factory.mktemp("ranks")
-    with socket.socket() as s:  # a free port for the two processes to meet on
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()  # for the two processes to meet on
     proc = subprocess.run(
         [str(BIN / "torchrun"), "--nproc_per_node=2", f"--master_port={port}", str(WORKER), str(out)],
         env=CLI_ENV,

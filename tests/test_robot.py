@@ -15,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from helpers import BIN, CLI_ENV, cli, lerobot_train, tiny_policy, tiny_train_args
+from helpers import BIN, CLI_ENV, cli, free_port, lerobot_train, tiny_policy, tiny_train_args
 from lerobot.robots import RobotConfig, make_robot_from_config
 from lerobot.utils.errors import DeviceNotConnectedError
 
@@ -151,12 +151,6 @@ def test_lerobot_rollout_runs_the_model_cards_command_on_the_simulated_robot(che
     assert actions.shape == (ds.num_frames, 4) and np.isfinite(actions).all()
     assert np.all(actions[:, 3] == gripper)  # unnormalised by the checkpoint's postprocessor
     assert not np.allclose(states[0, :3], states[-1, :3])  # the hand moved: the robot took the actions
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for_port(port: int, server: subprocess.Popen, log: Path, timeout: float = 180) -> None:
