@@ -116,3 +116,18 @@ def zero_action(out: Path, task: str, episode_length: int, args) -> float:
         done.parent.mkdir(parents=True, exist_ok=True)
         done.write_text(json.dumps({"success": rate}))
     return json.loads(done.read_text())["success"]
+
+
+def episode_results(eval_dir: Path, episodes: int, first_seed: int) -> list[dict]:
+    """Each of the first ``episodes`` episodes of an evaluation: its seed, success, highest and summed
+    reward, from the blocks' ``eval_info.json`` (episode ``k`` ran on seed ``first_seed + k``)."""
+    infos = block_infos(eval_dir, episodes)
+    if infos is None:
+        raise FileNotFoundError(f"{eval_dir} lacks a block of its first {episodes} episodes.")
+    metrics = [t["metrics"] for info in infos for t in info.get("per_task", [])]
+    rows = [
+        {"success": bool(s), "max_reward": float(m), "sum_reward": float(r)}
+        for t in metrics
+        for s, m, r in zip(t["successes"], t["max_rewards"], t["sum_rewards"], strict=True)
+    ]
+    return [{"seed": first_seed + k, **row} for k, row in enumerate(rows[:episodes])]

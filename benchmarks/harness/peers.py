@@ -18,7 +18,7 @@ from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
 from lerobot_patchwam.sim.tasks import FETCH_TASKS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 PATCHWAM_CONFIG = ROOT / "configs" / "demo_drawer_open.json"

@@ -1,0 +1,361 @@
+"""The declared tuning sweep: the same number of settings for every model, tried on the same two
+tasks at the comparison's budget, scored on tuning seeds that no reported table uses.
+
+    OMP_NUM_THREADS=1 MUJOCO_GL=egl taskset -c 0 .venv/bin/python -m benchmarks.tuning_sweep \
+        --output outputs/tuning_sweep --tasks button-press-topdown-v3
+    OMP_NUM_THREADS=1 MUJOCO_GL=egl taskset -c 1 .venv/bin/python -m benchmarks.tuning_sweep \
+        --output outputs/tuning_sweep --tasks peg-insert-side-v3
+    .venv/bin/python -m benchmarks.tuning_sweep --output outputs/tuning_sweep --report-only
+    .venv/bin/python -m benchmarks.tuning_sweep --report-only --from benchmarks/results/tuning_sweep.json
+
+The protocol, fixed before any run (``POINTS``, ``TUNING_TASKS``, ``TUNING_SEED``):
+- **Seven settings per model.** Six declared here: a base and five changes to it, one axis each
+  (the axes the comparison's review asked for). The seventh is decided by a rule, the same for
+  every model: the two changes that scored best, merged (``combined``; where two set the same
+  field, the next best change is taken instead). It runs once the six have been scored on both
+  tasks.
+- **The same training for all**: 50 scripted demonstrations a task (action noise 0.1, 64x64
+  ``corner2`` frames), one ``lerobot-train`` per setting for ``--budget-minutes`` of wall clock on
+  one core (``harness/training.py``), training seed 0. Every model runs its LeRobot optimizer
+  preset's type and fields (``OPTIMIZER``), with the learning rate a sweep axis, and one
+  schedule: a linear warm-up over 50 updates, then a cosine to zero over the budget's wall clock
+  (``--scheduler.type=wall_clock_cosine``: a schedule over updates cannot decay within a time
+  budget whose number of updates is unknown).
+- **Scored alike**: 20 episodes a task on seeds ``TUNING_SEED``-``TUNING_SEED + 19`` (used by no
+  reported table), for the task's longest demonstration plus 50% steps. A setting's score is its
+  success averaged over the two tasks, ties broken by the average of each task's median max
+  reward. The best of a model's seven is its setting in the comparison's table.
+- **Rerun rule**: a run is redone only if it crashed or shared its core with another heavy
+  process; each redo is listed in ``redo.json`` with its reason. A training stopped before its
+  budget (an interrupted sweep) starts again from scratch.
+- **One kind of machine**: every run records the CPU it ran on (``harness/machine.py``), and a
+  folder whose runs were made on another kind refuses new ones: minutes are not comparable
+  between CPUs (bf16 is several times faster than fp32 on one with AMX, tens of times slower on
+  one without).
+
+Each run's per-episode results (seed, success, max and summed reward) are written beside it and
+gathered, with every run's flags, updates and training and evaluation time, into
+``sweep.json``; ``--report-only --from FILE`` rebuilds ``sweep.md`` from such a file alone (the
+published one is ``benchmarks/results/tuning_sweep.json``). Resumable in the same way as the
+comparison: data, codecs, finished trainings and evaluated blocks are reused, and processes given
+disjoint ``--tasks`` or ``--models`` share one ``--output``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+from argparse import Namespace
+from pathlib import Path
+
+from lerobot_patchwam.commands.fit_codec import fit_codec
+from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
+
+from .harness.evaluation import episode_results, evaluated
+from .harness.machine import machine, same_machine
+from .harness.peers import MODELS, description
+from .harness.training import train
+
+TUNING_TASKS = ("button-press-topdown-v3", "peg-insert-side-v3")  # one easy, one medium
+TUNING_SEED = 3000  # the tuning episodes' first seed; tables use 1000+ (old) and 7000+ (the rerun)
+TUNING_EPISODES = 20
+TRAINING_SEED = 0
+WARMUP_UPDATES = 50
+
+# Each model's LeRobot optimizer preset (type and fields); the learning rate is swept.
+OPTIMIZER = {
+    "PatchWAM": {
+        "type": "adamw",
+        "lr": "3e-4",
+        "betas": "[0.9,0.999]",
+        "weight_decay": "1e-2",
+        "grad_clip_norm": "1.0",
+    },
+    "ACT": {"type": "adamw", "lr": "1e-4", "weight_decay": "1e-4", "grad_clip_norm": "10.0"},
+    "Diffusion Policy": {
+        "type": "adam",
+        "lr": "1e-4",
+        "betas": "[0.95,0.999]",
+        "eps": "1e-8",
+        "weight_decay": "1e-6",
+        "grad_clip_norm": "10.0",
+    },
+}
+
+# The declared settings: a base (on top of ``harness/peers.py``: ``PATCHWAM_CONFIG`` and ``PEERS``)
+# and five single changes to it. Keys are ``lerobot-train`` flags without the leading dashes.
+POINTS: dict[str, dict[str, dict[str, str]]] = {
+    "PatchWAM": {
+        # the demo's configuration: noisy prefix, K = 5, replanning every 2 actions, fp32, batch 8
+        "base": {},
+        "clean, K=2": {"policy.prefix_conditioning": "clean", "policy.num_inference_steps": "2"},
+        "bf16": {"policy.dtype": "bfloat16"},
+        "batch 32": {"batch_size": "32"},
+        "lr 1e-3": {"optimizer.lr": "1e-3"},
+        "replan every 4": {"policy.n_action_steps": "4"},
+    },
+    "ACT": {
+        # lr 1e-4 everywhere (backbone included), 10 of the 20 actions executed, batch 8
+        "base": {"policy.n_action_steps": "10"},
+        "lr 3e-4": {"optimizer.lr": "3e-4"},
+        "1 action, ensembled": {"policy.n_action_steps": "1", "policy.temporal_ensemble_coeff": "0.01"},
+        "5 actions": {"policy.n_action_steps": "5"},
+        "4x4 feature map": {"policy.replace_final_stride_with_dilation": "true"},
+        "batch 32": {"batch_size": "32"},
+    },
+    "Diffusion Policy": {
+        # a CPU-sized U-Net, GroupNorm, random 56x56 crops, batch 32, DDIM 10 steps
+        "base": {
+            "policy.down_dims": "[64,128,256]",
+            "policy.use_group_norm": "true",
+            "policy.crop_shape": "[56,56]",
+            "batch_size": "32",
+        },
+        "U-Net 128-256-512": {"policy.down_dims": "[128,256,512]"},
+        "DDIM 20 steps": {"policy.num_inference_steps": "20"},
+        "batch 8": {"batch_size": "8"},
+        "lr 3e-4": {"optimizer.lr": "3e-4"},
+        "no crop": {"policy.crop_shape": "null"},
+    },
+}
+
+POLICY_TYPE = {"PatchWAM": "patchwam", "ACT": "act", "Diffusion Policy": "diffusion"}
+
+
+def point_flags(model: str, point: str, budget_minutes: float, points: dict) -> dict[str, str]:
+    """The ``lerobot-train`` flags a setting adds to the comparison's command of ``model``."""
+    flags = {"use_policy_training_preset": "false"}
+    flags |= {f"optimizer.{k}": v for k, v in OPTIMIZER[model].items()}
+    flags |= {
+        "scheduler.type": "wall_clock_cosine",
+        "scheduler.num_warmup_steps": str(WARMUP_UPDATES),
+        "scheduler.budget_s": str(60 * budget_minutes),
+    }
+    return flags | points["base"] | points[point]
+
+
+def combined(scores: dict[str, tuple[float, float]], points: dict) -> dict[str, str] | None:
+    """The seventh setting: the two best-scoring changes merged (the next best where two set the
+    same flag), or None until every change has a score."""
+    changes = [p for p in points if p not in ("base", "combined")]
+    if any(p not in scores for p in changes):
+        return None
+    ranked = sorted(changes, key=lambda p: scores[p], reverse=True)
+    first = ranked[0]
+    second = next((p for p in ranked[1:] if not set(points[p]) & set(points[first])), None)
+    if second is None:
+        return None
+    return {"from": [first, second], **points[first], **points[second]}
+
+
+def run_point(model, point, flags, task, data, codec, out, args) -> dict:
+    """Train one setting on one task, evaluate it on the tuning seeds -> the run's record."""
+    run_dir = out / "runs" / task / model.replace(" ", "_") / point.replace(" ", "_").replace(",", "")
+    done = run_dir / "run.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    load_before = os.getloadavg()
+    train_args = Namespace(
+        image_size=args.image_size,
+        batch_size=8,
+        budget_minutes=args.budget_minutes,
+        eval_every_minutes=None,
+        flags={t: {} for t in POLICY_TYPE.values()} | {POLICY_TYPE[model]: flags},
+    )
+    training = train(model, data, codec, run_dir, TRAINING_SEED, train_args)
+    load_after = os.getloadavg()
+    env = Namespace(
+        task=task,
+        env_type="patchwam_metaworld",
+        image_size=args.image_size,
+        episode_length=evaluation_episode_length(longest_demonstrations(data)[description(task)]),
+    )
+    final = training["checkpoints"][-1]
+    where = run_dir / f"eval_{task}_tuning_{final['step']}"
+    res = evaluated(
+        Path(final["path"]) / "pretrained_model",
+        where,
+        env,
+        Namespace(eval_seed=TUNING_SEED),
+        args.episodes_eval,
+    )
+    record_ = {
+        "task": task,
+        "model": model,
+        "point": point,
+        "flags": flags,
+        "updates": training["updates"],
+        "train_s": final["elapsed_s"],
+        "eval_s": res["eval_s"],
+        "episode_length": env.episode_length,
+        "load_1min": [load_before[0], load_after[0]],
+        "machine": machine(),
+        "episodes": episode_results(where, args.episodes_eval, TUNING_SEED),
+    }
+    done.write_text(json.dumps(record_, indent=2))
+    return record_
+
+
+def score(runs: list[dict]) -> tuple[float, float]:
+    """(success averaged over tasks, average of each task's median max reward)."""
+    success = statistics.fmean(statistics.fmean(e["success"] for e in r["episodes"]) for r in runs)
+    reward = statistics.fmean(statistics.median(e["max_reward"] for e in r["episodes"]) for r in runs)
+    return success, reward
+
+
+def scores_of(runs: list[dict], model: str, tasks) -> dict[str, tuple[float, float]]:
+    """Each setting of ``model`` scored over ``tasks``, where it has a run on every one."""
+    mine = [r for r in runs if r["model"] == model]
+    out = {}
+    for point in dict.fromkeys(r["point"] for r in mine):
+        per_task = [r for r in mine if r["point"] == point]
+        if {r["task"] for r in per_task} >= set(tasks):
+            out[point] = score([r for r in per_task if r["task"] in tasks])
+    return out
+
+
+def report(sweep: dict, tasks=TUNING_TASKS) -> str:
+    """The sweep's table (markdown) from a ``sweep.json``: one row per setting, its successes per
+    task, score, updates and evaluation minutes; then the machines and the redone runs."""
+    runs = sweep["runs"]
+    lines = [
+        f"| model | setting | {' | '.join(tasks)} | score (success, median max reward) | updates | eval (min) |",
+        "|---|---|" + "---|" * len(tasks) + "---|---|---|",
+    ]
+    best = {}
+    for model in MODELS:
+        scores = scores_of(runs, model, tasks)
+        if scores:
+            best[model] = max(scores, key=scores.get)
+        for point in dict.fromkeys(r["point"] for r in runs if r["model"] == model):
+            mine = {r["task"]: r for r in runs if r["model"] == model and r["point"] == point}
+            cells = [
+                f"{sum(e['success'] for e in mine[t]['episodes'])}/{len(mine[t]['episodes'])}"
+                if t in mine
+                else "-"
+                for t in tasks
+            ]
+            s = f"{100 * scores[point][0]:.0f}%, {scores[point][1]:.2f}" if point in scores else "-"
+            updates = " / ".join(str(mine[t]["updates"]) if t in mine else "-" for t in tasks)
+            evals = " / ".join(f"{mine[t]['eval_s'] / 60:.1f}" if t in mine else "-" for t in tasks)
+            name = f"**{point}**" if best.get(model) == point else point
+            lines.append(f"| {model} | {name} | {' | '.join(cells)} | {s} | {updates} | {evals} |")
+    chosen = ", ".join(f"{m}: {p}" for m, p in best.items())
+    lines += ["", f"Best so far (bold): {chosen or 'none'}."]
+    machines = sorted(
+        {
+            f"{r['machine']['cpu']} ({r['machine']['capability']}, AMX {'yes' if r['machine']['amx'] else 'no'})"
+            for r in runs
+            if "machine" in r
+        }
+    )
+    lines += [f"Machine: {'; '.join(machines)}."] if machines else []
+    redone = [f"{e['run']} ({e['reason']})" for e in sweep.get("redo", [])]
+    lines += [f"Redone: {'; '.join(redone) if redone else 'none'}.", ""]
+    return "\n".join(lines)
+
+
+def redo(out: Path, run: str, reason: str) -> None:
+    """Removes a finished run (``TASK/MODEL/SETTING`` as under ``runs/``) so that the sweep runs it
+    again, after appending it and ``reason`` to ``redo.json``."""
+    run_dir = out / "runs" / run
+    if not (run_dir / "run.json").exists():
+        raise SystemExit(f"--redo {run}: no finished run at {run_dir}.")
+    if not reason:
+        raise SystemExit(
+            "--redo needs --reason: the rerun rule lists every redo with why (crashed, shared its core)."
+        )
+    log = out / "redo.json"
+    entries = json.loads(log.read_text()) if log.exists() else []
+    old = json.loads((run_dir / "run.json").read_text())
+    entries.append({"run": run, "reason": reason, "updates": old["updates"], "episodes": old["episodes"]})
+    log.write_text(json.dumps(entries, indent=2))
+    shutil.rmtree(run_dir)
+
+
+def gather(out: Path) -> list[dict]:
+    return [json.loads(f.read_text()) for f in sorted((out / "runs").glob("*/*/*/run.json"))]
+
+
+def settings(model: str, out: Path) -> list[tuple[str, dict[str, str]]]:
+    """The settings of ``model`` that can run now: the six declared, and the combined one once the
+    six are scored on every tuning task."""
+    points = dict(POINTS[model])
+    merged = combined(scores_of(gather(out), model, TUNING_TASKS), points)
+    if merged is not None:
+        points["combined"] = {k: v for k, v in merged.items() if k != "from"}
+    return list(points.items())
+
+
+def sweep(out: Path, args) -> None:
+    """Record and fit each task's data once, then run every setting not yet run: the six declared
+    ones setting by setting with the models interleaved, then the combined ones. Refused where the
+    folder's runs were made on another kind of machine."""
+    same_machine(gather(out), machine(), str(out))
+    for task in args.tasks:
+        data, codec = out / "data" / task, out / "codec" / task
+        if not data.exists():
+            record(task, data, args.episodes, args.image_size, action_noise=0.1)
+        if not codec.exists():
+            fit_codec(data, codec, patch_size=8, token_dim=48)
+    declared = len(next(iter(POINTS.values())))
+    for phase in (range(declared), [declared]):  # the combined settings once the declared have run
+        for task in args.tasks:
+            data, codec = out / "data" / task, out / "codec" / task
+            for i in phase:
+                for model in args.models:  # setting by setting, the models interleaved
+                    points = dict(settings(model, out))
+                    if i >= len(points) or (args.points and list(points)[i] not in args.points):
+                        continue
+                    name = list(points)[i]
+                    flags = point_flags(model, name, args.budget_minutes, points)
+                    r = run_point(model, name, flags, task, data, codec, out, args)
+                    wins = sum(e["success"] for e in r["episodes"])
+                    print(f"{model} / {name} / {task}: {wins}/{len(r['episodes'])}", flush=True)
+    for model in args.models:
+        if "combined" not in dict(settings(model, out)):
+            print(f"{model}: the combined setting waits for every change's score on both tasks", flush=True)
+
+
+def main(argv: list[str] | None = None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--output", type=Path, default=Path("outputs/tuning_sweep"))
+    p.add_argument("--tasks", nargs="+", default=list(TUNING_TASKS), choices=TUNING_TASKS)
+    p.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
+    p.add_argument("--points", nargs="+", default=None, help="only these settings (default: all seven)")
+    p.add_argument("--budget-minutes", type=float, default=17.0)
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--episodes", type=int, default=50, help="expert demonstrations per task")
+    p.add_argument("--episodes-eval", type=int, default=TUNING_EPISODES)
+    p.add_argument("--report-only", action="store_true", help="write the table of the finished runs")
+    p.add_argument("--redo", nargs="+", default=[], help="TASK/MODEL/SETTING runs to redo (the rerun rule)")
+    p.add_argument("--reason", default="", help="why --redo: crashed, or shared its core")
+    p.add_argument("--from", dest="source", type=Path, default=None, help="a sweep.json to report from")
+    args = p.parse_args(argv)
+    out = args.output.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    record_args = {
+        k: v
+        for k, v in vars(args).items()
+        if k in ("budget_minutes", "image_size", "episodes", "episodes_eval")
+    }
+    for run in args.redo:
+        redo(out, run, args.reason)
+    if args.source:
+        sweep_ = json.loads(args.source.read_text())
+    else:
+        if not args.report_only:
+            sweep(out, args)
+        redone = json.loads((out / "redo.json").read_text()) if (out / "redo.json").exists() else []
+        sweep_ = {"args": record_args, "runs": gather(out), "redo": redone}
+        (out / "sweep.json").write_text(json.dumps(sweep_, indent=2))
+    table = report(sweep_)
+    (out / "sweep.md").write_text(table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
