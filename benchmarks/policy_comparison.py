@@ -8,12 +8,15 @@
 For every task of ``--tasks`` (default: two easy, two medium and two hard MetaWorld tasks after
 LeRobot's difficulty groups, and Fetch pick-and-place) it records the scripted expert's
 demonstrations once (``--episodes``, ``--image-size``, action noise 0.1) and fits PatchWAM's PCA
-frame codec to them (``--patch-size``); trains PatchWAM (``configs/demo_drawer_open.json``'s policy, one run per ``--seeds``), ACT and
-Diffusion Policy (one seed; settings in ``PEERS``, overridable with ``--peer-flags``) with
-``lerobot-train``, each for ``--budget-minutes`` of wall clock on one core (``harness/training.py``: a
-large ``--steps``, a checkpoint every ``SAVE_EVERY`` updates, stopped when the time is spent; the
-last complete checkpoint is the model); and evaluates each with ``lerobot-eval`` on the same seeds
-(``--eval-seed``, +1, ...) for an episode length of the task's longest demonstration plus 50%
+frame codec to them (``--patch-size``); trains PatchWAM (``configs/demo_drawer_open.json``'s policy),
+ACT and Diffusion Policy (settings in ``PEERS``), one run per ``--seeds`` each (``--peer-seeds``
+gives the peers others; the first table gave them seed 0 alone), with ``--settings SWEEP_JSON``
+every model in the setting ``benchmarks/tuning_sweep.py`` chose for it and ``--peer-flags`` on top,
+with ``lerobot-train``, each for ``--budget-minutes`` of wall clock on one core
+(``harness/training.py``: a large ``--steps``, a checkpoint every ``SAVE_EVERY`` updates, stopped
+when the time is spent; the last complete checkpoint is the model); and evaluates each with
+``lerobot-eval`` on the same seeds (``--eval-seed``, default ``TABLE_SEED``: 7000, +1, ..., used by
+no tuning) for an episode length of the task's longest demonstration plus 50%
 (``evaluation_episode_length``). ``--eval-every-minutes`` also evaluates the checkpoint reached at
 every such mark, for a learning curve against wall clock (on the first ``--curve-eval-episodes`` of
 those seeds: PatchWAM's evaluation costs several times ACT's).
@@ -23,10 +26,15 @@ it, evaluates each on every MT10 task, and evaluates PatchWAM a second time with
 the next MT10 task's instruction (``--env.task_description_override``): how much success depends on
 the instruction. ACT takes no instruction, so it has no such row.
 
-It writes ``results.json`` and ``results.md`` (success with 95% Wilson intervals per run and pooled
-over tasks and seeds, updates, training and evaluation time, saved parameters, and the final
-checkpoint's chunk latency at batch 1, measured in this process on one thread) and, with
-``--eval-every-minutes``, ``learning_curves.png``. Resumable: recorded data, fitted codecs,
+It writes ``results.json`` and ``results.md``: success with 95% Wilson intervals per run and pooled
+over tasks and seeds; PatchWAM minus each peer per task and pooled, with a 95% interval from a
+bootstrap over training runs and their episodes and what it supports (ahead, behind, no detectable
+difference); updates, training and evaluation time, saved parameters, and the final checkpoint's
+chunk latency at batch 1, measured in this process on one thread; and, with
+``--eval-every-minutes``, ``learning_curves.png``. Each row keeps its final evaluation's episodes
+(seed, success, highest and summed reward), the ``lerobot-train`` command and the machine that made
+it, so ``--report-only --from RESULTS_JSON`` rebuilds the tables from the file alone.
+Resumable: recorded data, fitted codecs,
 finished trainings and evaluated blocks of 10 episodes are reused; a training that was stopped
 before its budget was spent is started again from scratch (a wall-clock budget cannot be resumed).
 The tables gather every finished run under ``--output``, so two processes given disjoint ``--tasks``
@@ -55,10 +63,12 @@ from .harness.comparison_report import (
     same_protocol,
     write_results,
 )
-from .harness.evaluation import eval_dir, evaluated
-from .harness.peers import MODELS, TASKS, description, difficulty, env_type, parse_flags
+from .harness.evaluation import episode_results, eval_dir, evaluated
+from .harness.peers import MODELS, TASKS, description, difficulty, env_type, parse_flags, tuned_flags
 from .harness.stats import wilson_interval
 from .harness.training import train
+
+TABLE_SEED = 7000  # the evaluation seeds of the comparison's table: 7000-7019, used by no tuning
 
 
 def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> list[dict]:
@@ -93,6 +103,7 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
                     flush=True,
                 )
             final = curve[-1]
+            final_dir = eval_dir(run_dir, task, instruction, training["checkpoints"][-1]["step"])
             lo, hi = wilson_interval(final["success"] * final["episodes"], final["episodes"])
             rows.append(
                 {
@@ -110,6 +121,10 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
                     "eval_s": final["eval_s"],
                     "parameters": training["parameters"],
                     "curve": curve,
+                    "per_episode": episode_results(final_dir, final["episodes"], args.eval_seed),
+                    "eval_seed": args.eval_seed,
+                    "train_command": training.get("command"),
+                    "machine": training.get("machine"),
                 }
             )
     return rows
@@ -133,10 +148,27 @@ def main(argv: list[str] | None = None):
     p.add_argument("--budget-minutes", type=float, default=17.0, help="wall clock per training")
     p.add_argument("--eval-every-minutes", type=float, default=None, help="learning-curve spacing")
     p.add_argument("--batch-size", type=int, default=8)
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="PatchWAM's training seeds")
-    p.add_argument("--peer-seed", type=int, default=0, help="ACT's and Diffusion Policy's seed")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="every model's training seeds")
+    p.add_argument(
+        "--peer-seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="ACT's and Diffusion Policy's seeds, where they differ from --seeds (the first table gave them seed 0 alone)",
+    )
     p.add_argument("--eval-episodes", type=int, default=20)
-    p.add_argument("--eval-seed", type=int, default=1000)
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=TABLE_SEED,
+        help=f"first evaluation seed (default {TABLE_SEED}: used by no tuning; the first table used 1000)",
+    )
+    p.add_argument(
+        "--settings",
+        type=Path,
+        default=None,
+        help="a tuning sweep's sweep.json: every model trains and runs the setting the sweep chose for it",
+    )
     p.add_argument(
         "--curve-eval-episodes",
         type=int,
@@ -154,6 +186,13 @@ def main(argv: list[str] | None = None):
         help="with --multitask: the single-task comparison's --output, whose runs on MT10 tasks the report sets beside the multi-task ones",
     )
     p.add_argument(
+        "--from",
+        dest="source",
+        type=Path,
+        default=None,
+        help="with --report-only: rebuild the tables from this results.json alone (e.g. a committed one)",
+    )
+    p.add_argument(
         "--restore",
         type=Path,
         default=None,
@@ -168,6 +207,9 @@ def main(argv: list[str] | None = None):
     )
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)
+    if args.settings:  # the sweep's choice, under any --peer-flags given on top
+        chosen = tuned_flags(args.settings, args.budget_minutes)
+        args.flags = {t: chosen.get(t, {}) | f for t, f in args.flags.items()}
     args.models = args.models or (["PatchWAM", "ACT"] if args.multitask else list(MODELS))
     default_out = "outputs/policy_comparison" + ("_mt10" if args.multitask else "")
     out = (args.output or Path(default_out)).resolve()
@@ -176,6 +218,13 @@ def main(argv: list[str] | None = None):
         same_protocol(args.versus, args, "--versus")
     if args.restore:
         print(f"Restored {restore(out, args.restore, args)} finished runs from {args.restore}", flush=True)
+    if args.source:  # the tables again from a results.json alone, under the arguments it records
+        earlier = json.loads(args.source.read_text())
+        recorded = Namespace(**(earlier["args"] | {"versus": None}))
+        recorded.single_task_output = Path(recorded.single_task_output)
+        write_results(out, earlier["rows"], recorded, floor=earlier["zero_action"])
+        print((out / "results.md").read_text())
+        return
     if args.report_only:  # the tables of the finished runs (latencies measured where missing)
         for f in (out / "runs").glob("*/*/rows.json"):
             finish(f.parent, json.loads(f.read_text()))
@@ -191,7 +240,7 @@ def main(argv: list[str] | None = None):
         if not codec.exists():
             fit_codec(data, codec, patch_size=args.patch_size, token_dim=args.token_dim)
         for model in args.models:
-            for seed in args.seeds if model == "PatchWAM" else [args.peer_seed]:
+            for seed in args.seeds if model == "PatchWAM" else args.peer_seeds or args.seeds:
                 run_dir = run_dir_of(out, name, model, seed)
                 if (run_dir / "restored.json").exists():
                     continue  # reported as it was (``restore``)

@@ -60,7 +60,7 @@ from .harness.peers import MODELS, description
 from .harness.training import train
 
 TUNING_TASKS = ("button-press-topdown-v3", "peg-insert-side-v3")  # one easy, one medium
-TUNING_SEED = 3000  # the tuning episodes' first seed; tables use 1000+ (old) and 7000+ (the rerun)
+TUNING_SEED = 3000  # the tuning episodes' first seed; tables use 1000+ (the first) and 7000+ (its rerun)
 TUNING_EPISODES = 20
 TRAINING_SEED = 0
 WARMUP_UPDATES = 50
@@ -225,11 +225,9 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
         f"| model | setting | {' | '.join(tasks)} | score (success, median max reward) | updates | eval (min) |",
         "|---|---|" + "---|" * len(tasks) + "---|---|---|",
     ]
-    best = {}
+    best = {m: c["setting"] for m, c in chosen(runs, tasks).items()}
     for model in MODELS:
         scores = scores_of(runs, model, tasks)
-        if scores:
-            best[model] = max(scores, key=scores.get)
         for point in dict.fromkeys(r["point"] for r in runs if r["model"] == model):
             mine = {r["task"]: r for r in runs if r["model"] == model and r["point"] == point}
             cells = [
@@ -243,8 +241,8 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
             evals = " / ".join(f"{mine[t]['eval_s'] / 60:.1f}" if t in mine else "-" for t in tasks)
             name = f"**{point}**" if best.get(model) == point else point
             lines.append(f"| {model} | {name} | {' | '.join(cells)} | {s} | {updates} | {evals} |")
-    chosen = ", ".join(f"{m}: {p}" for m, p in best.items())
-    lines += ["", f"Best so far (bold): {chosen or 'none'}."]
+    names = ", ".join(f"{m}: {p}" for m, p in best.items())
+    lines += ["", f"Best so far (bold): {names or 'none'}."]
     machines = sorted(
         {
             f"{r['machine']['cpu']} ({r['machine']['capability']}, AMX {'yes' if r['machine']['amx'] else 'no'})"
@@ -274,6 +272,19 @@ def redo(out: Path, run: str, reason: str) -> None:
     entries.append({"run": run, "reason": reason, "updates": old["updates"], "episodes": old["episodes"]})
     log.write_text(json.dumps(entries, indent=2))
     shutil.rmtree(run_dir)
+
+
+def chosen(runs: list[dict], tasks=TUNING_TASKS) -> dict[str, dict]:
+    """Each model's best-scoring setting so far (its name, score and flags): what the comparison's
+    ``--settings`` trains."""
+    out = {}
+    for model in MODELS:
+        scores = scores_of(runs, model, tasks)
+        if scores:
+            best = max(scores, key=scores.get)
+            flags = next(r["flags"] for r in runs if r["model"] == model and r["point"] == best)
+            out[model] = {"setting": best, "score": list(scores[best]), "flags": flags}
+    return out
 
 
 def gather(out: Path) -> list[dict]:
@@ -350,7 +361,8 @@ def main(argv: list[str] | None = None):
         if not args.report_only:
             sweep(out, args)
         redone = json.loads((out / "redo.json").read_text()) if (out / "redo.json").exists() else []
-        sweep_ = {"args": record_args, "runs": gather(out), "redo": redone}
+        runs = gather(out)
+        sweep_ = {"args": record_args, "chosen": chosen(runs), "runs": runs, "redo": redone}
         (out / "sweep.json").write_text(json.dumps(sweep_, indent=2))
     table = report(sweep_)
     (out / "sweep.md").write_text(table)

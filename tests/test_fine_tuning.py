@@ -203,7 +203,7 @@ def test_gradient_checkpointing_gives_the_adapters_the_same_gradients(tmp_path):
 
 def test_a_bf16_base_needs_bf16_compute_and_a_peft_run():
     with pytest.raises(ConfigError, match=r"peft_base_dtype=bfloat16 --policy.dtype=bfloat16"):
-        tiny("patchwam", peft_base_dtype="bfloat16")  # the tiny preset computes in float32
+        tiny("patchwam", dtype="float32", peft_base_dtype="bfloat16")
     policy = tiny("patchwam", dtype="bfloat16", peft_base_dtype="bfloat16").train()
     with pytest.raises(ConfigError, match=r"trains in full \(no `--peft\.\*`\).*--peft\.r=16"):
         policy.forward(training_batch())

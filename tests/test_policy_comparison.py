@@ -107,8 +107,11 @@ class FakeCLIs:
         out.mkdir(parents=True)
         # lerobot-eval's layout; each episode's max reward: its seed's offset in the block
         rewards = [float(i) for i in range(n)]
+        successes = [i < round(pc / 100 * n) for i in range(n)]
         info = {
-            "per_task": [{"metrics": {"max_rewards": rewards}}],
+            "per_task": [
+                {"metrics": {"max_rewards": rewards, "successes": successes, "sum_rewards": rewards}}
+            ],
             "overall": {"pc_success": pc, "n_episodes": n},
         }
         (out / "eval_info.json").write_text(json.dumps(info))
@@ -135,6 +138,7 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     fake = FakeCLIs()
     argv = ["--output", str(tmp_path), "--tasks", "reach-v3", "FetchReach", "--episodes", "1"]
     argv += ["--image-size", "32", "--budget-minutes", "0.5", "--eval-every-minutes", "0.2"]
+    argv += ["--seeds", "0", "1", "--peer-seeds", "0", "--eval-seed", "1000"]
     argv += [
         "--token-dim",
         "96",
@@ -191,6 +195,14 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
     assert sorted(fake.zero) == sorted((t, 32, 4, 1000, n) for t, n in lengths.items())
     assert result["zero_action"] == {"reach-v3": 0.0, "FetchReach": 0.25}
     assert f"| FetchReach | {lengths['FetchReach']} | 25% (5-70) |" in (tmp_path / "results.md").read_text()
+    # every row keeps its final evaluation's episodes, the command that trained it and its machine
+    assert [e["seed"] for e in rows[0]["per_episode"]] == [1000, 1001, 1002, 1003]
+    assert all(r["train_command"][0] == "lerobot-train" and r["eval_seed"] == 1000 for r in rows)
+    # and the tables come back from the results file alone, exactly
+    policy_comparison.main(
+        ["--output", str(tmp_path / "rebuilt"), "--report-only", "--from", str(tmp_path / "results.json")]
+    )
+    assert (tmp_path / "rebuilt" / "results.md").read_text() == (tmp_path / "results.md").read_text()
     # resumed: the data, the trainings and every evaluated block are reused
     fake.trained.clear(), fake.evaluated.clear()
     run_comparison(argv, monkeypatch, fake)
@@ -280,7 +292,7 @@ def test_the_pool_weighs_every_task_the_same_however_many_seeds_it_has():
 def test_a_published_results_file_restores_its_runs_and_only_under_the_same_protocol(tmp_path, monkeypatch):
     fake = FakeCLIs()
     argv = ["--tasks", "reach-v3", "--models", "ACT", "--episodes", "1", "--image-size", "32"]
-    argv += ["--budget-minutes", "0.5", "--eval-episodes", "2"]
+    argv += ["--budget-minutes", "0.5", "--eval-episodes", "2", "--seeds", "0"]
     run_comparison(["--output", str(tmp_path / "a"), *argv], monkeypatch, fake)
     published = tmp_path / "published.json"
     shutil.copy(tmp_path / "a" / "results.json", published)  # the checkpoints are not published
@@ -306,7 +318,7 @@ def test_a_published_results_file_restores_its_runs_and_only_under_the_same_prot
 def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protocol(tmp_path, monkeypatch):
     fake = FakeCLIs()
     argv = ["--tasks", "reach-v3", "drawer-open-v3", "--models", "ACT", "--episodes", "1"]
-    argv += ["--image-size", "32", "--budget-minutes", "0.5", "--eval-episodes", "2"]
+    argv += ["--image-size", "32", "--budget-minutes", "0.5", "--eval-episodes", "2", "--seeds", "0"]
     run_comparison(["--output", str(tmp_path / "base"), *argv], monkeypatch, fake)
     base = tmp_path / "base.json"
     published = json.loads((tmp_path / "base" / "results.json").read_text())
@@ -331,3 +343,63 @@ def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protoco
             fake,
         )
     assert fake.trained == []
+
+
+@pytest.mark.slow
+def test_every_model_runs_the_sweeps_choice_on_every_seed_and_the_differences_have_intervals(
+    tmp_path, monkeypatch
+):
+    sweep = tmp_path / "sweep.json"
+    chosen = {"optimizer.lr": "3e-4", "scheduler.type": "wall_clock_cosine", "scheduler.budget_s": "1020.0"}
+    sweep.write_text(
+        json.dumps({"chosen": {"ACT": {"setting": "lr 3e-4", "score": [1, 1], "flags": chosen}}})
+    )
+    fake = FakeCLIs()
+    argv = ["--output", str(tmp_path / "out"), "--tasks", "reach-v3", "--models", "PatchWAM", "ACT"]
+    argv += ["--episodes", "1", "--image-size", "32", "--budget-minutes", "0.5", "--eval-episodes", "8"]
+    argv += ["--seeds", "0", "1", "--settings", str(sweep)]
+    run_comparison(argv, monkeypatch, fake)
+    # both models on both seeds, on the table's own evaluation seeds
+    seeds = sorted(
+        (
+            next(x for x in a if x.startswith("--policy.type=") or x.startswith("--config_path=")).split("=")[
+                0
+            ],
+            next(x for x in a if x.startswith("--seed=")),
+        )
+        for a, _, _ in fake.trained
+    )
+    assert seeds == [
+        ("--config_path", "--seed=0"),
+        ("--config_path", "--seed=1"),
+        ("--policy.type", "--seed=0"),
+        ("--policy.type", "--seed=1"),
+    ]
+    assert {e["seed"] for e in fake.evaluated} == {str(policy_comparison.TABLE_SEED)}
+    act = [a for a, _, _ in fake.trained if "--policy.type=act" in a]
+    assert all("--optimizer.lr=3e-4" in a and "--scheduler.budget_s=30.0" in a for a in act)  # this budget
+    result = json.loads((tmp_path / "out" / "results.json").read_text())
+    d = result["differences"]["ACT"]
+    # PatchWAM 8 of 8 on each seed against ACT's 4 of 8: +50 points, the interval above zero
+    assert d["pooled"]["difference"] == pytest.approx(0.5) and d["pooled"]["ci95"][0] > 0
+    assert d["pooled"]["runs"] == [2, 2] and d["pooled"]["episodes"] == [16, 16]
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "| reach-v3 | +50 (" in md and "Against ACT: ahead on reach-v3; pooled, ahead." in md
+    # a sweep that has chosen nothing is refused by name
+    sweep.write_text(json.dumps({"chosen": {}}))
+    with pytest.raises(SystemExit, match="chosen no setting yet"):
+        run_comparison(argv, monkeypatch, fake)
+
+
+def test_the_bootstrap_interval_widens_with_the_spread_between_training_seeds():
+    steady = {"t": [[1.0] * 10 + [0.0] * 10] * 3}  # 50% on every seed
+    spread = {"t": [[1.0] * 20, [0.0] * 20, [1.0] * 10 + [0.0] * 10]}  # 50% on average, seeds apart
+    floor = {"t": [[0.0] * 20] * 3}
+    a, b = stats.bootstrap_difference(steady, floor), stats.bootstrap_difference(spread, floor)
+    assert a["difference"] == pytest.approx(0.5) == b["difference"]
+    width = lambda d: d["ci95"][1] - d["ci95"][0]  # noqa: E731
+    assert width(b) > 1.5 * width(a)
+    assert stats.verdict(a) == "ahead" and stats.verdict({"ci95": [-0.1, 0.2]}) == "no detectable difference"
+    assert stats.verdict({"ci95": [-0.3, -0.05]}) == "behind"
+    with pytest.raises(ValueError, match="same episodes"):
+        stats.bootstrap_difference({"t": [[1.0], [1.0, 0.0]]}, floor)

@@ -11,7 +11,7 @@ from lerobot_patchwam.sim.tasks import MT10_TASKS
 from .evaluation import block_success, eval_dir, median_max_reward, zero_action
 from .peers import MODELS, PEERS, SAVE_EVERY, TASKS
 from .plots import save_figure, success_axes
-from .stats import pct, percent, pooled, wilson_interval
+from .stats import bootstrap_difference, pct, percent, pooled, verdict, wilson_interval
 from .timing import chunk_latency
 
 
@@ -151,7 +151,57 @@ def finished_rows(out: Path) -> list[dict]:
     )
 
 
-def write_results(out: Path, rows: list[dict], args) -> None:
+def differences(rows: list[dict], reference: str = "PatchWAM") -> dict[str, dict[str, dict]]:
+    """``reference`` minus each other model, per task and pooled over the tasks both finished, with
+    the two-level bootstrap's 95% interval (``stats.bootstrap_difference``), from the rows'
+    per-episode results (own instruction); empty where a row lacks them (runs of the first table)."""
+    own = [r for r in rows if r["instruction"] == "own"]
+    if not own or any("per_episode" not in r for r in own):
+        return {}
+    runs = {}
+    for r in own:
+        runs.setdefault(r["model"], {}).setdefault(r["task"], []).append(
+            [float(e["success"]) for e in r["per_episode"]]
+        )
+    out = {}
+    for peer in (m for m in runs if m != reference and reference in runs):
+        tasks = [t for t in runs[reference] if t in runs[peer]]
+        if tasks:
+            per = {t: bootstrap_difference({t: runs[reference][t]}, {t: runs[peer][t]}) for t in tasks}
+            out[peer] = per | {"pooled": bootstrap_difference(runs[reference], runs[peer])}
+    return out
+
+
+def difference_lines(diffs: dict[str, dict[str, dict]], reference: str = "PatchWAM") -> list[str]:
+    """The differences as a table and, per peer, what the intervals support."""
+    if not diffs:
+        return []
+    peers = list(diffs)
+    tasks = list(dict.fromkeys(t for d in diffs.values() for t in d))
+    cell = lambda d: f"{100 * d['difference']:+.0f} ({100 * d['ci95'][0]:+.0f} to {100 * d['ci95'][1]:+.0f})"  # noqa: E731
+    lines = [
+        "",
+        f"{reference} minus each peer, success in points, 95% interval from a bootstrap over training runs "
+        "and their episodes:",
+        "",
+        f"| task | {' | '.join(f'{reference} - {p}' for p in peers)} |",
+        "|---|" + "---|" * len(peers),
+    ]
+    for t in tasks:
+        lines.append(f"| {t} | {' | '.join(cell(diffs[p][t]) if t in diffs[p] else '-' for p in peers)} |")
+    for p in peers:
+        by = {}
+        for t, d in diffs[p].items():
+            if t != "pooled":
+                by.setdefault(verdict(d), []).append(t)
+        said = "; ".join(f"{v} on {', '.join(ts)}" for v, ts in by.items())
+        lines += ["", f"Against {p}: {said}; pooled, {verdict(diffs[p]['pooled'])}."]
+    return lines
+
+
+def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | None = None) -> None:
+    """Writes ``results.json`` and ``results.md`` (and the learning curves) of ``rows``; ``floor``: the
+    zero action's success per task where known (from a results file), else computed or read back."""
     models = {}
     names = list(dict.fromkeys(r["model"] for r in rows))
     # pooled over the tasks every model has finished, so that the pools compare like with like
@@ -172,8 +222,9 @@ def write_results(out: Path, rows: list[dict], args) -> None:
                     "parameters": mine[0]["parameters"],
                 }
     lengths = {r["task"]: r["episode_length"] for r in rows}
-    floor = {t: zero_action(out, t, n, args) for t, n in lengths.items()}
+    floor = floor if floor is not None else {t: zero_action(out, t, n, args) for t, n in lengths.items()}
     settings = {k: v for k, v in vars(args).items() if k != "flags"} | {"output": str(out)}
+    diffs = differences(rows)
     (out / "results.json").write_text(
         json.dumps(
             {
@@ -182,6 +233,7 @@ def write_results(out: Path, rows: list[dict], args) -> None:
                 "save_every": SAVE_EVERY,
                 "pooled": models,
                 "zero_action": floor,
+                "differences": diffs,
                 "rows": rows,
             },
             indent=2,
@@ -212,6 +264,7 @@ def write_results(out: Path, rows: list[dict], args) -> None:
         lines.append(
             f"| {name} | {pct(m)} | {m['episodes']} | {m['mean_updates']:.0f} | {m['parameters']:,} |"
         )
+    lines += difference_lines(diffs)
     lines += [
         "",
         f"The zero action on the same {args.eval_episodes} seeds and episode lengths (what a task gives for nothing):",

@@ -110,6 +110,28 @@ def parse_flags(flags: list[str]) -> dict[str, dict[str, str]]:
     return out
 
 
+def tuned_flags(sweep_json: Path, budget_minutes: float) -> dict[str, dict[str, str]]:
+    """The ``lerobot-train`` flags a tuning sweep chose for each model (``chosen`` in its
+    ``sweep.json``), by policy type, with the wall-clock schedule set to this comparison's budget.
+    Refused where the file chose nothing."""
+    try:
+        chosen = json.loads(Path(sweep_json).read_text())["chosen"]
+    except (OSError, ValueError, KeyError) as e:
+        raise SystemExit(f"--settings {sweep_json}: not a tuning sweep's sweep.json ({e}).") from None
+    if not chosen:
+        raise SystemExit(
+            f"--settings {sweep_json}: the sweep has chosen no setting yet (no model scored on both tasks)."
+        )
+    types = {"PatchWAM": "patchwam", **{m: t for m, (t, _) in PEERS.items()}}
+    out = {}
+    for model, c in chosen.items():
+        flags = dict(c["flags"])
+        if "scheduler.budget_s" in flags:
+            flags["scheduler.budget_s"] = str(60 * budget_minutes)
+        out[types[model]] = flags
+    return out
+
+
 def train_command(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -> list[str]:
     """``lerobot-train`` flags of one model (a dict, so that ``--peer-flags`` replaces a default)."""
     flags: dict[str, str] = {}

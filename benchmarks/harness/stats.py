@@ -47,3 +47,56 @@ def pooled(rows: list[dict]) -> dict:
     k = sum(r["success"] * r["episodes"] / runs[r["task"]] for r in rows)
     lo, hi = wilson_interval(k, round(n))
     return {"success": k / n, "episodes": sum(r["episodes"] for r in rows), "ci95": [lo, hi]}
+
+
+def bootstrap_difference(
+    a: dict[str, list[list[float]]],
+    b: dict[str, list[list[float]]],
+    resamples: int = 10_000,
+    seed: int = 0,
+) -> dict:
+    """Success of ``a`` minus ``b``, pooled over the tasks both have (each task weighs the same), with
+    a 95% percentile interval from a two-level bootstrap: in every resample each model's training
+    runs of a task are drawn with replacement, then each drawn run's episodes with replacement.
+    ``a[task]``: one list of per-episode successes (0 or 1) per training run. The interval thus holds
+    the spread between training seeds as well as between episodes, which a Wilson interval of one
+    pooled rate does not. Returns ``{"difference", "ci95", "tasks", "runs", "episodes"}``."""
+    import numpy as np
+
+    tasks = sorted(set(a) & set(b))
+    if not tasks:
+        raise ValueError("No task has runs of both models.")
+    rng = np.random.default_rng(seed)
+
+    def rate(runs: list[list[float]]) -> float:
+        return statistics.fmean(statistics.fmean(r) for r in runs)
+
+    def draw(runs: list[list[float]]) -> np.ndarray:
+        """``resamples`` bootstrap success rates of one model on one task."""
+        if len({len(r) for r in runs}) != 1:
+            raise ValueError(f"Every run of a task needs the same episodes, got {[len(r) for r in runs]}.")
+        m = np.asarray(runs, dtype=float)  # runs x episodes
+        n_runs, n_eps = m.shape
+        out = np.zeros(resamples)
+        for _ in range(n_runs):  # each slot: a run drawn, then its episodes drawn
+            run = rng.integers(0, n_runs, size=resamples)
+            episodes = rng.integers(0, n_eps, size=(resamples, n_eps))
+            out += m[run[:, None], episodes].mean(axis=1)
+        return out / n_runs
+
+    diffs = np.mean([draw(a[t]) - draw(b[t]) for t in tasks], axis=0)
+    lo, hi = np.percentile(diffs, [2.5, 97.5])
+    point = statistics.fmean(rate(a[t]) - rate(b[t]) for t in tasks)
+    return {
+        "difference": point,
+        "ci95": [float(lo), float(hi)],
+        "tasks": tasks,
+        "runs": [sum(len(a[t]) for t in tasks), sum(len(b[t]) for t in tasks)],
+        "episodes": [sum(len(r) for t in tasks for r in a[t]), sum(len(r) for t in tasks for r in b[t])],
+    }
+
+
+def verdict(difference: dict) -> str:
+    """What a difference's interval supports: ``ahead``, ``behind`` or ``no detectable difference``."""
+    lo, hi = difference["ci95"]
+    return "ahead" if lo > 0 else "behind" if hi < 0 else "no detectable difference"

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from lerobot_patchwam.commands.runner import cli_env
 
+from .machine import machine
 from .peers import train_command
 
 
@@ -122,8 +123,9 @@ def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -
     every = 60 * args.eval_every_minutes if args.eval_every_minutes else None
     marks = tuple(every * k for k in range(1, math.ceil(budget_s / every))) if every else ()
     print(f"Training {model} (seed {seed}) on {data.name} for {args.budget_minutes} min", flush=True)
+    command = train_command(model, data, codec, run_dir, seed, args)
     result = train_for(
-        train_command(model, data, codec, run_dir, seed, args),
+        command,
         run_dir / "train.log",
         run_dir / "train" / "checkpoints",
         budget_s,
@@ -131,5 +133,6 @@ def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -
     )
     final = Path(result["checkpoints"][-1]["path"]) / "pretrained_model"
     result |= {"updates": result["checkpoints"][-1]["step"], "parameters": saved_parameters(final)}
+    result |= {"command": [Path(command[0]).name, *command[1:]], "machine": machine()}
     done.write_text(json.dumps(result, indent=2))
     return result

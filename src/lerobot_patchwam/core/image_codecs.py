@@ -213,8 +213,6 @@ def build_image_codec(config, pca_folder: str | None = None) -> nn.Module:
     """The frozen image codec a PatchWAM config names; a ``pca`` codec from ``pca_folder`` (the one
     saved with a checkpoint) when given, else from ``vae_path``, and refused if its fingerprint is not
     the one recorded in ``image_codec_fingerprint``."""
-    from ..presets import TORCH_DTYPES
-
     if config.image_codec == "patch":
         return PatchImageCodec(config.patch_size)
     if config.image_codec == "pca":
@@ -230,6 +228,4 @@ def build_image_codec(config, pca_folder: str | None = None) -> nn.Module:
                 "again with this one."
             )
         return codec
-    return Flux2AutoencoderCodec.from_pretrained(
-        config.vae_path, config.vae_subfolder, TORCH_DTYPES[config.dtype]
-    )
+    return Flux2AutoencoderCodec.from_pretrained(config.vae_path, config.vae_subfolder, config.compute_dtype)

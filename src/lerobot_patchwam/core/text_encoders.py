@@ -228,8 +228,6 @@ class TextFeatureCache:
 
 def build_text_encoder(config) -> nn.Module:
     """The frozen text encoder a PatchWAM config names."""
-    from ..presets import TORCH_DTYPES
-
     if config.text_encoder == "hashed":
         return HashedWordTextEncoder(config.text_width, config.max_text_tokens)
     if config.text_encoder == "wordllama":
@@ -240,5 +238,5 @@ def build_text_encoder(config) -> nn.Module:
         config.tokenizer_subfolder,
         config.text_layers,
         config.max_text_tokens,
-        TORCH_DTYPES[config.dtype],
+        config.compute_dtype,
     )

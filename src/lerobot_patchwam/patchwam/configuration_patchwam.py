@@ -14,11 +14,13 @@ import math
 import os
 from dataclasses import dataclass, field, fields
 
+import torch
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.policies.rtc.configuration_rtc import RTCConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from ..core.precision import resolve_dtype
 from ..presets import (
     ACTION_INTERFACES,
     ATTENTION_MODES,
@@ -163,9 +165,12 @@ class PatchWAMConfig(PreTrainedConfig):
             float32 (master weights, so that small AdamW updates are not rounded away) and every
             forward pass and sampling call runs under autocast to this dtype. The paper preset's
             bfloat16 is thus bf16 mixed precision (as accelerate's ``--mixed_precision=bf16``);
-            the paper does not say how its weights were kept. The CPU presets keep float32 (a CPU
-            without bf16 matrix instructions runs bf16 slower); on a CPU with AMX bfloat16 is the
-            faster choice (``benchmarks/RESULTS.md``, "bf16 on a CPU with AMX"). Paper: bfloat16.
+            the paper does not say how its weights were kept. ``auto`` (beyond the paper) computes in
+            bfloat16 where the device multiplies it natively (a GPU with bf16, a CPU with AMX) and
+            in float32 elsewhere, where bf16 runs slower; the model logs which it chose
+            (``core/precision.py``; ``benchmarks/RESULTS.md``, "bf16 on a CPU with AMX"). The saved
+            config keeps ``auto``, so a checkpoint chooses again on each machine. The CPU presets
+            keep float32, the dtype their published results were measured in. Paper: bfloat16.
 
     Every numeric field is checked when the config is built (at parse time), naming its flag.
 
@@ -346,7 +351,7 @@ class PatchWAMConfig(PreTrainedConfig):
             "attention": (self.attention, ATTENTION_MODES),
             "prefix_conditioning": (self.prefix_conditioning, PREFIX_CONDITIONINGS),
             "interface": (self.interface, ACTION_INTERFACES),
-            "dtype": (self.dtype, tuple(TORCH_DTYPES)),
+            "dtype": (self.dtype, (*TORCH_DTYPES, "auto")),
         }
         for name, (value, allowed) in choices.items():
             if value not in allowed:
@@ -369,7 +374,10 @@ class PatchWAMConfig(PreTrainedConfig):
                 f"The `wordllama` text encoder is 256 wide and can be cut to {list(WORDLLAMA_WIDTHS)}; "
                 f"got `text_width`={self.text_width} (for example `--policy.text_width=256`)."
             )
-        if self.peft_base_dtype is not None and not self.peft_base_dtype == self.dtype == "bfloat16":
+        if (
+            self.peft_base_dtype is not None
+            and not self.peft_base_dtype == self.compute_dtype_name == "bfloat16"
+        ):
             raise ConfigError(
                 f"`peft_base_dtype` holds the frozen base of a PEFT fine-tune in bfloat16, got "
                 f"`peft_base_dtype`={self.peft_base_dtype!r} with `dtype`={self.dtype!r}: the frozen weights "
@@ -495,6 +503,15 @@ class PatchWAMConfig(PreTrainedConfig):
     @property
     def reward_delta_indices(self) -> None:
         return None
+
+    @property
+    def compute_dtype_name(self) -> str:
+        """``dtype`` with ``auto`` resolved for ``device`` (``core/precision.py``)."""
+        return resolve_dtype(self.dtype, self.device)[0]
+
+    @property
+    def compute_dtype(self) -> torch.dtype:
+        return TORCH_DTYPES[self.compute_dtype_name]
 
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(

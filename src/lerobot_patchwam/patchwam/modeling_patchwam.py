@@ -43,6 +43,7 @@ from ..core.cameras import check_camera_layout, compose_cameras, resize_to_cells
 from ..core.flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, token_mse
 from ..core.image_codecs import CHECKPOINT_COPY_HINT, PCAPatchCodec, build_image_codec
 from ..core.layout import SequenceLayout
+from ..core.precision import resolve_dtype
 from ..core.realtime import ChunkGuidance, leftover_actions
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
 from ..presets import TORCH_DTYPES
@@ -333,6 +334,9 @@ class PatchWAMPolicy(PreTrainedPolicy):
                 "`--policy.path` picks by itself."
             )
         config.validate_features()
+        if config.dtype == "auto":
+            dtype, why = resolve_dtype(config.dtype, config.device)
+            logging.info("%s computes in %s (%s).", type(self).__name__, dtype, why)
         training = dataset_meta is not None or not _LOADING_CHECKPOINT.get()  # not lerobot-eval
         if training and config.window_stride > 1 and active_window_stride() != config.window_stride:
             raise ConfigError(
@@ -545,7 +549,7 @@ class PatchWAMPolicy(PreTrainedPolicy):
     def compute_precision(self):
         """Autocast to ``config.dtype`` (bf16 matmuls on fp32 master weights); a no-op for float32."""
         device = next(self.parameters()).device.type
-        dtype = TORCH_DTYPES[self.config.dtype]
+        dtype = self.config.compute_dtype
         return torch.autocast(device_type=device, dtype=dtype, enabled=dtype != torch.float32)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
