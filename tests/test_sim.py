@@ -186,3 +186,26 @@ def test_image_datasets_are_recorded_and_opened_without_probing_a_video_decoder(
     record("FetchReach", tmp_path / "ds", episodes=1, image_size=32, progress=False)
     ds = open_dataset(tmp_path / "ds")
     assert ds.num_episodes == 1 and ds[0]["observation.image"].shape == (3, 32, 32)
+
+
+@pytest.mark.parametrize("task", ["drawer-open-v3", "FetchPickAndPlace"])
+def test_render_returns_the_observed_frame_without_drawing_it_again(task):
+    """lerobot-eval renders every step of the episodes it films: the frame is the observation's."""
+    env, spec = make_expert_env(task, 32)
+    obs, _ = env.reset(seed=0)
+    sim = env._env.unwrapped if task.startswith("Fetch") else env._env  # the MuJoCo environment
+    draws = []
+    original = type(sim).render
+    sim.render = lambda *a, **k: draws.append(1) or original(sim, *a, **k)
+    for _ in range(5):
+        obs, *_ = env.step(env.expert_action())
+        frame = env.render()
+        np.testing.assert_array_equal(frame, obs["pixels"])
+    assert len(draws) == 5  # one draw a step, for the observation; render() reused it
+    # and it is the picture a fresh draw of the same state gives, in the observation's orientation
+    fresh = original(sim)
+    fresh = fresh if task.startswith("Fetch") else np.flip(fresh, (0, 1))
+    np.testing.assert_array_equal(env.render(), fresh)
+    frame[:] = 0  # the caller's copy: the next render is untouched
+    assert env.render().any()
+    env.close()

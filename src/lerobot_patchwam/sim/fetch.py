@@ -76,13 +76,15 @@ class FetchEnv(gym.Env):
         )
         self.action_space = spaces.Box(-1, 1, (4,), np.float32)
         self._raw = None
+        self._frame = None  # the last observation's image, which render() returns
         self._phase = 0
 
     def _format(self, raw: dict) -> dict:
         self._raw = raw
         o = raw["observation"]
         fingers = o[3:5] if self.task == "FetchReach" else o[9:11]  # Reach has no object entries
-        return {"pixels": self._env.render().copy(), "agent_pos": np.concatenate([o[:3], [fingers.sum()]])}
+        self._frame = self._env.render().copy()
+        return {"pixels": self._frame.copy(), "agent_pos": np.concatenate([o[:3], [fingers.sum()]])}
 
     def reset(self, seed: int | None = None, **kwargs):
         super().reset(seed=seed)
@@ -101,7 +103,10 @@ class FetchEnv(gym.Env):
         return obs, float(reward), terminated, truncated, info
 
     def render(self) -> np.ndarray:
-        return self._env.render()
+        """The frame of the last observation (the same camera and size, so the same image):
+        ``lerobot-eval`` renders every step of the episodes it writes videos of, which would
+        otherwise draw each of those frames twice."""
+        return self._frame.copy() if self._frame is not None else self._env.render()
 
     def close(self) -> None:
         self._env.close()

@@ -62,6 +62,7 @@ class CheapMetaworldEnv(MetaworldEnv):
         self.cheap_render = cheap_render
         self._max_episode_steps = max_episode_steps
         self._raw_obs = None
+        self._frame = None  # the last observation's image, which render() returns
         if task_description_override:  # the scene stays the task's; the instruction changes
             self.task_description = task_description_override
 
@@ -87,7 +88,15 @@ class CheapMetaworldEnv(MetaworldEnv):
 
     def _format_raw_obs(self, raw_obs: np.ndarray):
         self._raw_obs = raw_obs
-        return super()._format_raw_obs(raw_obs)
+        obs = super()._format_raw_obs(raw_obs)
+        self._frame = obs["pixels"]  # LeRobot's render() draws this same image again
+        return obs
+
+    def render(self) -> np.ndarray:
+        """The frame of the last observation: LeRobot's ``render()`` and observation draw the same
+        camera at the same size with the same flip, and ``lerobot-eval`` renders every step of the
+        episodes it writes videos of, which would otherwise draw each of those frames twice."""
+        return self._frame.copy() if self._frame is not None else super().render()
 
     def expert_action(self) -> np.ndarray:
         return np.clip(self.expert_policy.get_action(self._raw_obs), -1, 1).astype(np.float32)
