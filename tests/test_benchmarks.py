@@ -5,6 +5,7 @@ from argparse import Namespace
 from pathlib import Path
 
 import pytest
+from helpers import lerobot_train, tiny_train_args
 
 from benchmarks import compare_controls
 from benchmarks.harness import evaluation
@@ -210,3 +211,38 @@ def test_the_lora_memory_figure_counts_what_lora_trains_and_holds_at_tiny_size(t
         rows["patchwam_dual", "lora r=16"]["trained_in_full"]
         > rows["patchwam", "lora r=16"]["trained_in_full"]
     )
+
+
+@pytest.mark.slow
+def test_the_cost_profile_splits_an_evaluation_into_its_stages(tmp_path, monkeypatch):
+    from benchmarks import cost_profile
+    from lerobot_patchwam.sim.record import record
+
+    record(
+        "drawer-open-v3",
+        tmp_path / "data",
+        episodes=2,
+        image_size=32,
+        max_steps=20,
+        successful_only=False,
+        progress=False,
+    )
+    lerobot_train(monkeypatch, *tiny_train_args(tmp_path / "data", tmp_path / "train", repo_id="local/data"))
+    ckpt = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
+    argv = ["--output", str(tmp_path / "out"), "--task", "drawer-open-v3", "--image-size", "32"]
+    cost_profile.main([*argv, "--episodes", "2", "--episode-length", "8", "--checkpoint", "tiny", str(ckpt)])
+    r = json.loads((tmp_path / "out" / "results.json").read_text())["results"]["tiny"]
+    s, calls = r["seconds"], r["calls"]
+    # 8 steps of 2 envs; a chunk every n_action_steps, each with its prefix and K network calls
+    assert r["env_steps"] == 16 and calls["env: step (physics + observation draw)"] == 8
+    chunk = s["chunk"]
+    parts = [k for k in s if k.startswith("  chunk:")]
+    assert chunk > 0 and sum(s[k] for k in parts) <= chunk * 1.01
+    assert calls["  chunk: prefix (text, state, frame encoding)"] == r["chunks"] > 0
+    # the filmed frames are the observations' (no MuJoCo draw of their own), every stage inside the whole
+    assert calls["env: frames filmed for the video"] > 0
+    assert sum(v for k, v in s.items() if not k.startswith(" ") and "overlapping" not in k) == pytest.approx(
+        r["total_s"]
+    )
+    table = (tmp_path / "out" / "results.md").read_text()
+    assert "| chunk |" in table and "| **whole evaluation** |" in table

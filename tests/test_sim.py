@@ -191,7 +191,7 @@ def test_image_datasets_are_recorded_and_opened_without_probing_a_video_decoder(
 @pytest.mark.parametrize("task", ["drawer-open-v3", "FetchPickAndPlace"])
 def test_render_returns_the_observed_frame_without_drawing_it_again(task):
     """lerobot-eval renders every step of the episodes it films: the frame is the observation's."""
-    env, spec = make_expert_env(task, 32)
+    env, _ = make_expert_env(task, 32)
     obs, _ = env.reset(seed=0)
     sim = env._env.unwrapped if task.startswith("Fetch") else env._env  # the MuJoCo environment
     draws = []

@@ -1,0 +1,257 @@
+"""Where the time of one ``lerobot-eval`` goes, for PatchWAM and the peers on the same task and machine.
+
+    OMP_NUM_THREADS=1 MUJOCO_GL=egl .venv/bin/python -m benchmarks.cost_profile \
+        --output outputs/cost_profile --task button-press-topdown-v3 --episodes 10 \
+        --checkpoint PatchWAM outputs/tuning_sweep/runs/button-press-topdown-v3/PatchWAM/base/train/checkpoints/last/pretrained_model \
+        --checkpoint ACT outputs/tuning_sweep/runs/button-press-topdown-v3/ACT/base/train/checkpoints/last/pretrained_model
+
+Each checkpoint is evaluated by LeRobot's own ``lerobot-eval`` run in this process (``--episodes``
+episodes in one batch, seeds from ``--seed``, for ``--episode-length`` steps), with a timer around
+each stage it calls: the policy's chunk (and, for PatchWAM, its parts: the prefix, i.e. the text
+features, the state token and the frame's encoding, then the solver's network calls and the action
+decoding), the rest of ``select_action`` (the action queue), the policy's preprocessor and
+postprocessor, the env's step (physics and the observation's draw) and reset, the draws of the
+frames filmed for the video, and the video writing (in LeRobot's threads, overlapping the rest).
+What no timer holds is LeRobot's rollout loop itself (batching, conversions, bookkeeping). The
+timers wrap the classes' methods, so nothing is changed but a clock read per call. Writes
+``OUTPUT/results.json`` and ``results.md``: seconds and share of the evaluation per stage, per
+checkpoint, and the environment steps it ran.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import functools
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import lerobot_patchwam  # noqa: F401  (registers the policy and env types)
+
+
+class Timers:
+    """Cumulative seconds and calls per stage; a stage entered inside itself counts once."""
+
+    def __init__(self):
+        self.seconds, self.calls, self._depth = defaultdict(float), defaultdict(int), defaultdict(int)
+
+    def wrap(self, owner, name: str, stage: str, restore: list):
+        original = getattr(owner, name)
+
+        @functools.wraps(original)
+        def timed(*args, **kwargs):
+            self._depth[stage] += 1
+            t = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self._depth[stage] -= 1
+                if not self._depth[stage]:
+                    self.seconds[stage] += time.perf_counter() - t
+                    self.calls[stage] += 1
+
+        setattr(owner, name, timed)
+        restore.append((owner, name, original))
+
+
+@contextlib.contextmanager
+def timed_stages(timers: Timers):
+    """Timers around the stages of LeRobot's evaluation, removed on exit."""
+    import gymnasium as gym
+    import metaworld.sawyer_xyz_env as sawyer
+    from lerobot.processor import DataProcessorPipeline
+    from lerobot.scripts import lerobot_eval
+
+    from lerobot_patchwam.core.text_encoders import TextFeatureCache
+    from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMModel, PatchWAMPolicy
+    from lerobot_patchwam.sim.metaworld import CheapMetaworldEnv
+
+    restore: list = []
+    w = timers.wrap
+    w(gym.vector.SyncVectorEnv, "step", "env: step (physics + observation draw)", restore)
+    w(gym.vector.SyncVectorEnv, "reset", "env: reset (the first builds each MuJoCo scene)", restore)
+    w(sawyer.SawyerXYZEnv, "render", "  of which MuJoCo draws", restore)
+    w(CheapMetaworldEnv, "render", "env: frames filmed for the video", restore)
+    w(lerobot_eval, "write_video", "video writing (threads, overlapping)", restore)
+    w(lerobot_eval, "make_policy", "set-up: loading the policy", restore)
+    w(lerobot_eval, "make_env", "set-up: making the envs", restore)
+    w(PatchWAMPolicy, "_prefix", "  chunk: prefix (text, state, frame encoding)", restore)
+    w(TextFeatureCache, "__call__", "    of which text features (cached)", restore)
+    w(PatchWAMPolicy, "_encode_frame", "    of which frame encoding", restore)
+    w(PatchWAMModel, "velocity", "  chunk: network calls (solver steps)", restore)
+    w(PatchWAMModel, "cached_velocity", "  chunk: network calls (solver steps)", restore)
+    w(PatchWAMModel, "cache_prefix", "  chunk: clean prefix, once", restore)
+    w(PatchWAMModel, "decode_actions", "  chunk: action decoding", restore)
+    original_call = DataProcessorPipeline.__call__
+
+    def pipeline_call(self, *args, **kwargs):
+        stage = {"policy_preprocessor": "preprocessor", "policy_postprocessor": "postprocessor"}.get(
+            getattr(self, "name", ""), "env processors"
+        )
+        t = time.perf_counter()
+        try:
+            return original_call(self, *args, **kwargs)
+        finally:
+            timers.seconds[stage] += time.perf_counter() - t
+            timers.calls[stage] += 1
+
+    DataProcessorPipeline.__call__ = pipeline_call
+    restore.append((DataProcessorPipeline, "__call__", original_call))
+    try:
+        yield
+    finally:
+        for owner, name, original in reversed(restore):
+            setattr(owner, name, original)
+
+
+def time_policy(timers: Timers, policy_cls) -> list:
+    restore: list = []
+    timers.wrap(policy_cls, "select_action", "select_action", restore)
+    timers.wrap(policy_cls, "predict_action_chunk", "chunk", restore)
+    return restore
+
+
+def profile(name: str, checkpoint: Path, out: Path, args) -> dict:
+    """One in-process ``lerobot-eval`` of ``checkpoint`` under the timers -> its stage table."""
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class
+    from lerobot.scripts.lerobot_eval import main as eval_cli
+
+    timers = Timers()
+    policy_cls = get_policy_class(PreTrainedConfig.from_pretrained(checkpoint).type)
+    restore = time_policy(timers, policy_cls)
+    argv = [
+        "lerobot-eval",
+        f"--policy.path={checkpoint}",
+        "--env.type=patchwam_metaworld",
+        f"--env.task={args.task}",
+        f"--env.observation_height={args.image_size}",
+        f"--env.observation_width={args.image_size}",
+        f"--env.episode_length={args.episode_length}",
+        f"--eval.n_episodes={args.episodes}",
+        f"--eval.batch_size={args.episodes}",
+        "--eval.use_async_envs=false",
+        f"--seed={args.seed}",
+        "--policy.device=cpu",
+        f"--output_dir={out / name.replace(' ', '_')}",
+    ]
+    saved = sys.argv
+    sys.argv = argv
+    t = time.perf_counter()
+    try:
+        with timed_stages(timers):
+            eval_cli()
+    finally:
+        sys.argv = saved
+        for owner, attr, original in reversed(restore):
+            setattr(owner, attr, original)
+    total = time.perf_counter() - t
+    info = json.loads((out / name.replace(" ", "_") / "eval_info.json").read_text())
+    s, c = dict(timers.seconds), dict(timers.calls)
+    loop = total - sum(
+        s.get(k, 0.0)
+        for k in (
+            "select_action",
+            "preprocessor",
+            "postprocessor",
+            "env processors",
+            "env: step (physics + observation draw)",
+            "env: reset (the first builds each MuJoCo scene)",
+            "env: frames filmed for the video",
+            "set-up: loading the policy",
+            "set-up: making the envs",
+        )
+    )
+    s["select_action, besides the chunk"] = s.pop("select_action", 0.0) - s.get("chunk", 0.0)
+    s["LeRobot's rollout loop and the rest (no timer)"] = loop
+    return {
+        "total_s": total,
+        "env_steps": c.get("env: step (physics + observation draw)", 0) * args.episodes,
+        "chunks": c.get("chunk", 0),
+        "success": info["overall"]["pc_success"] / 100,
+        "seconds": s,
+        "calls": c,
+    }
+
+
+ORDER = (
+    "chunk",
+    "  chunk: prefix (text, state, frame encoding)",
+    "    of which text features (cached)",
+    "    of which frame encoding",
+    "  chunk: clean prefix, once",
+    "  chunk: network calls (solver steps)",
+    "  chunk: action decoding",
+    "select_action, besides the chunk",
+    "preprocessor",
+    "postprocessor",
+    "env processors",
+    "env: step (physics + observation draw)",
+    "env: reset (the first builds each MuJoCo scene)",
+    "env: frames filmed for the video",
+    "  of which MuJoCo draws",
+    "video writing (threads, overlapping)",
+    "set-up: loading the policy",
+    "set-up: making the envs",
+    "LeRobot's rollout loop and the rest (no timer)",
+)
+
+
+def report(results: dict, args) -> str:
+    names = list(results)
+    lines = [
+        f"One `lerobot-eval` of {args.episodes} episodes in one batch on {args.task} ({args.image_size}x{args.image_size}, "
+        f"{args.episode_length} steps at most, seeds {args.seed}+): seconds (share of the evaluation)",
+        "",
+        f"| stage | {' | '.join(names)} |",
+        "|---|" + "---|" * len(names),
+    ]
+    for stage in ORDER:
+        cells = []
+        for n in names:
+            r = results[n]
+            v = r["seconds"].get(stage)
+            cells.append("-" if not v else f"{v:.1f} ({100 * v / r['total_s']:.0f}%)")
+        if any(c != "-" for c in cells):
+            lines.append(f"| {stage} | {' | '.join(cells)} |")
+    lines.append(f"| **whole evaluation** | {' | '.join(f'{results[n]["total_s"]:.1f}' for n in names)} |")
+    lines.append(
+        f"| batched env steps / chunks | {' | '.join(f'{results[n]["env_steps"] // args.episodes} / {results[n]["chunks"]}' for n in names)} |"
+    )
+    lines.append(f"| success | {' | '.join(f'{100 * results[n]["success"]:.0f}%' for n in names)} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--output", type=Path, default=Path("outputs/cost_profile"))
+    p.add_argument(
+        "--checkpoint",
+        nargs=2,
+        action="append",
+        metavar=("NAME", "PATH"),
+        required=True,
+        help="a name and a saved policy (pretrained_model folder); repeat for each model",
+    )
+    p.add_argument("--task", default="button-press-topdown-v3")
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episode-length", type=int, default=150)
+    p.add_argument("--seed", type=int, default=3000)
+    args = p.parse_args(argv)
+    out = args.output.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    results = {name: profile(name, Path(path), out, args) for name, path in args.checkpoint}
+    (out / "results.json").write_text(
+        json.dumps({"args": vars(args) | {"output": str(out)}, "results": results}, indent=2, default=str)
+    )
+    table = report(results, args)
+    (out / "results.md").write_text(table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
