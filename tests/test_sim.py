@@ -209,3 +209,22 @@ def test_render_returns_the_observed_frame_without_drawing_it_again(task):
     frame[:] = 0  # the caller's copy: the next render is untouched
     assert env.render().any()
     env.close()
+
+
+def test_envs_of_one_task_share_metaworlds_benchmark_and_reset_as_with_their_own():
+    from lerobot_patchwam.sim import metaworld as mw
+
+    mw._benchmark.cache_clear()
+    first = mw.CheapMetaworldEnv("button-press-topdown-v3", observation_height=32, observation_width=32)
+    second = mw.CheapMetaworldEnv("button-press-topdown-v3", observation_height=32, observation_width=32)
+    a, _ = first.reset(seed=7)
+    b, _ = second.reset(seed=7)
+    assert mw._benchmark.cache_info().misses == 1 and mw._benchmark.cache_info().hits == 1
+    mw._benchmark.cache_clear()  # an env built from a benchmark of its own, as before the cache
+    own = mw.CheapMetaworldEnv("button-press-topdown-v3", observation_height=32, observation_width=32)
+    c, _ = own.reset(seed=7)
+    for x in (b, c):
+        np.testing.assert_array_equal(x["pixels"], a["pixels"])
+        np.testing.assert_array_equal(x["agent_pos"], a["agent_pos"])
+    for env in (first, second, own):
+        env.close()

@@ -11,6 +11,8 @@ resizes whatever image it gets.
 
 from __future__ import annotations
 
+import functools
+
 from .rendering import make_cheap, prepare_offscreen_rendering, require_simulator
 
 require_simulator("metaworld", "The MetaWorld env")
@@ -31,6 +33,15 @@ def check_task(task: str) -> str:
     if task not in tasks:
         raise ValueError(f"Unknown MetaWorld task {task!r}. Valid tasks: {', '.join(tasks)}.")
     return task
+
+
+@functools.cache
+def _benchmark(task: str):
+    """MetaWorld's MT1 benchmark of ``task`` (seed 42, as LeRobot's env), built once a process:
+    building it takes about a second, and the envs of one vector env (ten in an evaluation batch)
+    each built their own. It holds only the task's class and its sampled task data, which
+    ``set_task`` copies into each env."""
+    return metaworld.MT1(task, seed=42)
 
 
 class CheapMetaworldEnv(MetaworldEnv):
@@ -69,7 +80,7 @@ class CheapMetaworldEnv(MetaworldEnv):
     def _ensure_env(self) -> None:
         if self._env is not None:
             return
-        mt1 = metaworld.MT1(self._env_name, seed=42)
+        mt1 = _benchmark(self._env_name)
         env = mt1.train_classes[self._env_name](
             render_mode="rgb_array",
             camera_name=self.camera_name,
