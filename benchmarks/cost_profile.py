@@ -120,24 +120,15 @@ def profile(name: str, checkpoint: Path, out: Path, args) -> dict:
     from lerobot.policies.factory import get_policy_class
     from lerobot.scripts.lerobot_eval import main as eval_cli
 
+    from lerobot_patchwam.commands.runner import eval_command
+
     timers = Timers()
     policy_cls = get_policy_class(PreTrainedConfig.from_pretrained(checkpoint).type)
     restore = time_policy(timers, policy_cls)
-    argv = [
-        "lerobot-eval",
-        f"--policy.path={checkpoint}",
-        "--env.type=patchwam_metaworld",
-        f"--env.task={args.task}",
-        f"--env.observation_height={args.image_size}",
-        f"--env.observation_width={args.image_size}",
-        f"--env.episode_length={args.episode_length}",
-        f"--eval.n_episodes={args.episodes}",
-        f"--eval.batch_size={args.episodes}",
-        "--eval.use_async_envs=false",
-        f"--seed={args.seed}",
-        "--policy.device=cpu",
-        f"--output_dir={out / name.replace(' ', '_')}",
-    ]
+    where = out / name.replace(" ", "_")
+    argv = eval_command(
+        checkpoint, args.task, args.image_size, args.episode_length, args.episodes, args.seed, where
+    )
     saved = sys.argv
     sys.argv = argv
     t = time.perf_counter()
@@ -149,24 +140,16 @@ def profile(name: str, checkpoint: Path, out: Path, args) -> dict:
         for owner, attr, original in reversed(restore):
             setattr(owner, attr, original)
     total = time.perf_counter() - t
-    info = json.loads((out / name.replace(" ", "_") / "eval_info.json").read_text())
+    info = json.loads((where / "eval_info.json").read_text())
     s, c = dict(timers.seconds), dict(timers.calls)
-    loop = total - sum(
-        s.get(k, 0.0)
-        for k in (
-            "select_action",
-            "preprocessor",
-            "postprocessor",
-            "env processors",
-            "env: step (physics + observation draw)",
-            "env: reset (the first builds each MuJoCo scene)",
-            "env: frames filmed for the video",
-            "set-up: loading the policy",
-            "set-up: making the envs",
-        )
-    )
+    derived = ("chunk", "select_action, besides the chunk", LOOP)  # inside select_action, or the rest
+    timed = [
+        "select_action",
+        *(k for k in ORDER if not k.startswith(" ") and k not in derived and "overlapping" not in k),
+    ]
+    loop = total - sum(s.get(k, 0.0) for k in timed)
     s["select_action, besides the chunk"] = s.pop("select_action", 0.0) - s.get("chunk", 0.0)
-    s["LeRobot's rollout loop and the rest (no timer)"] = loop
+    s[LOOP] = loop
     return {
         "total_s": total,
         "env_steps": c.get("env: step (physics + observation draw)", 0) * args.episodes,
@@ -177,6 +160,7 @@ def profile(name: str, checkpoint: Path, out: Path, args) -> dict:
     }
 
 
+LOOP = "LeRobot's rollout loop and the rest (no timer)"
 ORDER = (
     "chunk",
     "  chunk: prefix (text, state, frame encoding)",
@@ -196,7 +180,7 @@ ORDER = (
     "video writing (threads, overlapping)",
     "set-up: loading the policy",
     "set-up: making the envs",
-    "LeRobot's rollout loop and the rest (no timer)",
+    LOOP,
 )
 
 

@@ -10,7 +10,7 @@ import time
 from argparse import Namespace
 from pathlib import Path
 
-from lerobot_patchwam.commands.runner import bin_path
+from lerobot_patchwam.commands.runner import eval_command
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.sim.baselines import zero_action_success
 
@@ -35,19 +35,16 @@ def evaluate(
             shutil.rmtree(block, ignore_errors=True)  # a stopped or smaller block is run again whole
             run(
                 [
-                    bin_path("lerobot-eval"),
-                    f"--policy.path={ckpt}",
-                    f"--env.type={getattr(args, 'env_type', 'patchwam_metaworld')}",
-                    f"--env.task={args.task}",
-                    f"--env.observation_height={args.image_size}",
-                    f"--env.observation_width={args.image_size}",
-                    f"--env.episode_length={args.episode_length}",
-                    f"--eval.n_episodes={n}",
-                    f"--eval.batch_size={n}",
-                    "--eval.use_async_envs=false",
-                    f"--seed={first_seed + start}",
-                    "--policy.device=cpu",
-                    f"--output_dir={block}",
+                    *eval_command(
+                        ckpt,
+                        args.task,
+                        args.image_size,
+                        args.episode_length,
+                        n,
+                        first_seed + start,
+                        block,
+                        env_type=getattr(args, "env_type", "patchwam_metaworld"),
+                    ),
                     *extra,
                 ],
                 block.with_suffix(".log"),

@@ -27,7 +27,7 @@ from ..sim.record import record
 from ..world_model.scoring import future_frame_metrics
 from .fit_codec import fit_codec
 from .record import add_recording_arguments
-from .runner import bin_path, run_logged
+from .runner import bin_path, eval_command, run_logged
 
 
 class CommandLog:
@@ -237,21 +237,16 @@ def main(argv: list[str] | None = None) -> None:
     t_train = time.time()
 
     eval_dir = out / "eval"
-    eval_args = [
-        bin_path("lerobot-eval"),
-        f"--policy.path={checkpoint}",
-        "--env.type=patchwam_metaworld",
-        f"--env.task={args.task}",
-        f"--env.observation_height={args.image_size}",
-        f"--env.observation_width={args.image_size}",
-        f"--env.episode_length={args.episode_length}",
-        f"--eval.n_episodes={args.eval_episodes}",
-        f"--eval.batch_size={args.eval_batch_size}",
-        "--eval.use_async_envs=false",
-        f"--seed={args.eval_seed}",
-        "--policy.device=cpu",
-        f"--output_dir={eval_dir}",
-    ]
+    eval_args = eval_command(
+        checkpoint,
+        args.task,
+        args.image_size,
+        args.episode_length,
+        args.eval_episodes,
+        args.eval_seed,
+        eval_dir,
+        batch_size=args.eval_batch_size,
+    )
     log.run(eval_args, report / "eval.log")
     eval_info = json.loads((eval_dir / "eval_info.json").read_text())
     add_evaluation(

@@ -45,3 +45,34 @@ def run_logged(args: list[str], log_file: Path, on_line: Callable[[str], None] |
             f"`{shlex.join(args[:1])}` failed (exit {returncode}); its output is in {log_file}:\n{out[-3000:]}"
         )
     return out
+
+
+def eval_command(
+    checkpoint: Path | str,
+    task: str,
+    image_size: int,
+    episode_length: int,
+    n_episodes: int,
+    seed: int,
+    output_dir: Path | str,
+    env_type: str = "patchwam_metaworld",
+    batch_size: int | None = None,
+) -> list[str]:
+    """The ``lerobot-eval`` command of a saved policy on one of the package's simulated tasks:
+    ``n_episodes`` in batches of ``batch_size`` (default: all in one), seeds ``seed``, +1, ..., square
+    ``image_size`` frames, synchronous envs on the CPU."""
+    return [
+        bin_path("lerobot-eval"),
+        f"--policy.path={checkpoint}",
+        f"--env.type={env_type}",
+        f"--env.task={task}",
+        f"--env.observation_height={image_size}",
+        f"--env.observation_width={image_size}",
+        f"--env.episode_length={episode_length}",
+        f"--eval.n_episodes={n_episodes}",
+        f"--eval.batch_size={batch_size or n_episodes}",
+        "--eval.use_async_envs=false",
+        f"--seed={seed}",
+        "--policy.device=cpu",
+        f"--output_dir={output_dir}",
+    ]
