@@ -5,6 +5,10 @@
         --checkpoint PatchWAM outputs/tuning_sweep/runs/button-press-topdown-v3/PatchWAM/base/train/checkpoints/last/pretrained_model \
         --checkpoint ACT outputs/tuning_sweep/runs/button-press-topdown-v3/ACT/base/train/checkpoints/last/pretrained_model
 
+With ``--train-steps N`` it also runs ``N`` updates of ``lerobot-train`` with each checkpoint's own
+training configuration (its ``train_config.json``) under timers: data waiting, preprocessor, forward,
+backward, clipping, optimizer and schedule steps, set-up.
+
 Each checkpoint is evaluated by LeRobot's own ``lerobot-eval`` run in this process (``--episodes``
 episodes in one batch, seeds from ``--seed``, for ``--episode-length`` steps), with a timer around
 each stage it calls: the policy's chunk (and, for PatchWAM, its parts: the prefix, i.e. the text
@@ -24,6 +28,7 @@ import argparse
 import contextlib
 import functools
 import json
+import shutil
 import sys
 import time
 from collections import defaultdict
@@ -62,7 +67,6 @@ def timed_stages(timers: Timers):
     """Timers around the stages of LeRobot's evaluation, removed on exit."""
     import gymnasium as gym
     import metaworld.sawyer_xyz_env as sawyer
-    from lerobot.processor import DataProcessorPipeline
     from lerobot.scripts import lerobot_eval
 
     from lerobot_patchwam.core.text_encoders import TextFeatureCache
@@ -85,6 +89,20 @@ def timed_stages(timers: Timers):
     w(PatchWAMModel, "cached_velocity", "  chunk: network calls (solver steps)", restore)
     w(PatchWAMModel, "cache_prefix", "  chunk: clean prefix, once", restore)
     w(PatchWAMModel, "decode_actions", "  chunk: action decoding", restore)
+    try:
+        with pipelines_timed(timers):
+            yield
+    finally:
+        for owner, name, original in reversed(restore):
+            setattr(owner, name, original)
+
+
+@contextlib.contextmanager
+def pipelines_timed(timers: Timers):
+    """Times LeRobot's processor pipelines by their name: the policy's preprocessor and
+    postprocessor, and the env's processors."""
+    from lerobot.processor import DataProcessorPipeline
+
     original_call = DataProcessorPipeline.__call__
 
     def pipeline_call(self, *args, **kwargs):
@@ -99,12 +117,10 @@ def timed_stages(timers: Timers):
             timers.calls[stage] += 1
 
     DataProcessorPipeline.__call__ = pipeline_call
-    restore.append((DataProcessorPipeline, "__call__", original_call))
     try:
         yield
     finally:
-        for owner, name, original in reversed(restore):
-            setattr(owner, name, original)
+        DataProcessorPipeline.__call__ = original_call
 
 
 def time_policy(timers: Timers, policy_cls) -> list:
@@ -161,6 +177,92 @@ def profile(name: str, checkpoint: Path, out: Path, args) -> dict:
 
 
 LOOP = "LeRobot's rollout loop and the rest (no timer)"
+TRAIN_ORDER = (
+    "update (LeRobot's update_policy)",
+    "  forward (the policy's loss)",
+    "  backward",
+    "  gradient clipping",
+    "  optimizer step",
+    "  learning-rate schedule",
+    "data: waiting for the next batch",
+    "preprocessor",
+    "set-up: dataset, policy, optimizer",
+    LOOP,
+)
+
+
+@contextlib.contextmanager
+def timed_training(timers: Timers, policy_cls):
+    """Timers around the stages of LeRobot's ``lerobot-train`` loop, removed on exit."""
+    import accelerate
+    import torch
+    from lerobot.scripts import lerobot_train
+    from torch.optim.lr_scheduler import LRScheduler
+    from torch.utils.data.dataloader import _BaseDataLoaderIter
+
+    restore: list = []
+    w = timers.wrap
+    w(lerobot_train, "update_policy", "update (LeRobot's update_policy)", restore)
+    w(policy_cls, "forward", "  forward (the policy's loss)", restore)
+    w(accelerate.Accelerator, "backward", "  backward", restore)
+    w(accelerate.Accelerator, "clip_grad_norm_", "  gradient clipping", restore)
+    for opt in (torch.optim.Adam, torch.optim.AdamW):
+        w(opt, "step", "  optimizer step", restore)
+    w(LRScheduler, "step", "  learning-rate schedule", restore)
+    w(_BaseDataLoaderIter, "__next__", "data: waiting for the next batch", restore)
+    for name in ("make_train_eval_datasets", "make_policy", "make_optimizer_and_scheduler"):
+        w(lerobot_train, name, "set-up: dataset, policy, optimizer", restore)
+    try:
+        with pipelines_timed(timers):
+            yield
+    finally:
+        for owner, name, original in reversed(restore):
+            setattr(owner, name, original)
+
+
+def train_profile(name: str, checkpoint: Path, out: Path, args) -> dict:
+    """``--train-steps`` updates of ``lerobot-train`` in this process with the checkpoint's own
+    training configuration (its ``train_config.json``: the same policy, data and optimizer)."""
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.factory import get_policy_class
+    from lerobot.scripts.lerobot_train import main as train_cli
+
+    timers = Timers()
+    policy_cls = get_policy_class(PreTrainedConfig.from_pretrained(checkpoint).type)
+    where = out / f"train_{name.replace(' ', '_')}"
+    shutil.rmtree(where, ignore_errors=True)
+    argv = [
+        "lerobot-train",
+        f"--config_path={checkpoint / 'train_config.json'}",
+        f"--steps={args.train_steps}",
+        f"--output_dir={where}",
+        "--save_checkpoint=false",
+        f"--log_freq={args.train_steps}",
+    ]
+    saved, sys.argv = sys.argv, argv
+    t = time.perf_counter()
+    try:
+        with timed_training(timers, policy_cls):
+            train_cli()
+    finally:
+        sys.argv = saved
+    total = time.perf_counter() - t
+    s, c = dict(timers.seconds), dict(timers.calls)
+    timed = [
+        "update (LeRobot's update_policy)",
+        "data: waiting for the next batch",
+        "preprocessor",
+        "set-up: dataset, policy, optimizer",
+    ]
+    s[LOOP] = total - sum(s.get(k, 0.0) for k in timed)
+    return {
+        "total_s": total,
+        "updates": c.get("update (LeRobot's update_policy)", 0),
+        "seconds": s,
+        "calls": c,
+    }
+
+
 ORDER = (
     "chunk",
     "  chunk: prefix (text, state, frame encoding)",
@@ -209,6 +311,28 @@ def report(results: dict, args) -> str:
     return "\n".join(lines) + "\n"
 
 
+def train_report(results: dict, args) -> str:
+    names = list(results)
+    lines = [
+        f"`lerobot-train` for {args.train_steps} updates with each checkpoint's own training configuration: "
+        "seconds per update, set-up in seconds once (share of the run)",
+        "",
+        f"| stage | {' | '.join(names)} |",
+        "|---|" + "---|" * len(names),
+    ]
+    for stage in TRAIN_ORDER:
+        cells = []
+        for n in names:
+            r = results[n]
+            v = r["seconds"].get(stage)
+            per = v if stage.startswith("set-up") else v / max(r["updates"], 1)  # set-up: once, in seconds
+            cells.append("-" if not v else f"{per:.3f} ({100 * v / r['total_s']:.0f}%)")
+        if any(c != "-" for c in cells):
+            lines.append(f"| {stage} | {' | '.join(cells)} |")
+    lines.append(f"| **whole run (s)** | {' | '.join(f'{results[n]["total_s"]:.1f}' for n in names)} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--output", type=Path, default=Path("outputs/cost_profile"))
@@ -225,14 +349,24 @@ def main(argv: list[str] | None = None):
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--episode-length", type=int, default=150)
     p.add_argument("--seed", type=int, default=3000)
+    p.add_argument(
+        "--train-steps", type=int, default=0, help="also profile this many training updates of each (0: none)"
+    )
     args = p.parse_args(argv)
     out = args.output.resolve()
     out.mkdir(parents=True, exist_ok=True)
     results = {name: profile(name, Path(path), out, args) for name, path in args.checkpoint}
-    (out / "results.json").write_text(
-        json.dumps({"args": vars(args) | {"output": str(out)}, "results": results}, indent=2, default=str)
+    training = (
+        {n: train_profile(n, Path(p), out, args) for n, p in args.checkpoint} if args.train_steps else {}
     )
-    table = report(results, args)
+    (out / "results.json").write_text(
+        json.dumps(
+            {"args": vars(args) | {"output": str(out)}, "results": results, "training": training},
+            indent=2,
+            default=str,
+        )
+    )
+    table = report(results, args) + ("\n" + train_report(training, args) if training else "")
     (out / "results.md").write_text(table)
     print(table)
 

@@ -230,7 +230,18 @@ def test_the_cost_profile_splits_an_evaluation_into_its_stages(tmp_path, monkeyp
     lerobot_train(monkeypatch, *tiny_train_args(tmp_path / "data", tmp_path / "train", repo_id="local/data"))
     ckpt = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
     argv = ["--output", str(tmp_path / "out"), "--task", "drawer-open-v3", "--image-size", "32"]
-    cost_profile.main([*argv, "--episodes", "2", "--episode-length", "8", "--checkpoint", "tiny", str(ckpt)])
+    argv += [
+        "--episodes",
+        "2",
+        "--episode-length",
+        "8",
+        "--train-steps",
+        "2",
+        "--checkpoint",
+        "tiny",
+        str(ckpt),
+    ]
+    cost_profile.main(argv)
     r = json.loads((tmp_path / "out" / "results.json").read_text())["results"]["tiny"]
     s, calls = r["seconds"], r["calls"]
     # 8 steps of 2 envs; a chunk every n_action_steps, each with its prefix and K network calls
@@ -246,3 +257,12 @@ def test_the_cost_profile_splits_an_evaluation_into_its_stages(tmp_path, monkeyp
     )
     table = (tmp_path / "out" / "results.md").read_text()
     assert "| chunk |" in table and "| **whole evaluation** |" in table
+    # two updates of the checkpoint's own training configuration, each with its forward and backward
+    t = json.loads((tmp_path / "out" / "results.json").read_text())["training"]["tiny"]
+    assert (
+        t["updates"] == 2
+        and t["calls"]["  backward"] == 2
+        and t["calls"]["  forward (the policy's loss)"] >= 2
+    )
+    assert t["seconds"]["  forward (the policy's loss)"] < t["seconds"]["update (LeRobot's update_policy)"]
+    assert "| data: waiting for the next batch |" in table
