@@ -5,10 +5,6 @@
         --checkpoint PatchWAM outputs/tuning_sweep/runs/button-press-topdown-v3/PatchWAM/base/train/checkpoints/last/pretrained_model \
         --checkpoint ACT outputs/tuning_sweep/runs/button-press-topdown-v3/ACT/base/train/checkpoints/last/pretrained_model
 
-With ``--train-steps N`` it also runs ``N`` updates of ``lerobot-train`` with each checkpoint's own
-training configuration (its ``train_config.json``) under timers: data waiting, preprocessor, forward,
-backward, clipping, optimizer and schedule steps, set-up.
-
 Each checkpoint is evaluated by LeRobot's own ``lerobot-eval`` run in this process (``--episodes``
 episodes in one batch, seeds from ``--seed``, for ``--episode-length`` steps), with a timer around
 each stage it calls: the policy's chunk (and, for PatchWAM, its parts: the prefix, i.e. the text
@@ -20,6 +16,10 @@ What no timer holds is LeRobot's rollout loop itself (batching, conversions, boo
 timers wrap the classes' methods, so nothing is changed but a clock read per call. Writes
 ``OUTPUT/results.json`` and ``results.md``: seconds and share of the evaluation per stage, per
 checkpoint, and the environment steps it ran.
+
+With ``--train-steps N`` it also runs ``N`` updates of ``lerobot-train`` with each checkpoint's own
+training configuration (its ``train_config.json``) under timers: data waiting, preprocessor, forward,
+backward, clipping, optimizer and schedule steps, set-up.
 """
 
 from __future__ import annotations
