@@ -35,25 +35,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from diffusers.models.attention_dispatch import _AttentionBackendRegistry
-from torch.utils.flop_counter import FlopCounterMode
 
 import lerobot_patchwam  # noqa: F401  (registers the policy types)
 
 from .harness.peers import build, observation
-from .harness.timing import chunk_call
-
-
-def matmul_rate(dtype: torch.dtype, n: int = 1024, repeats: int = 20) -> float:
-    """FLOP/s of an n x n x n matmul in ``dtype``, best of ``repeats``."""
-    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-    for _ in range(3):
-        a @ b
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        a @ b
-        best = min(best, time.perf_counter() - t)
-    return 2 * n**3 / best
+from .harness.timing import chunk_call, flops, matmul_rate
 
 
 def attention_backend_of(transformer, backend: str) -> None:
@@ -75,12 +61,6 @@ def timed_interleaved(calls: list, repeats: int) -> list[tuple[float, float]]:
                 if r >= 2:
                     times[i].append(time.perf_counter() - t)
     return [(float(np.percentile(t, 50)), float(np.percentile(t, 90))) for t in times]
-
-
-def flops(call) -> int:
-    with FlopCounterMode(display=False) as counter:
-        call()
-    return counter.get_total_flops()
 
 
 def main():

@@ -29,6 +29,7 @@ import contextlib
 import functools
 import json
 import shutil
+import statistics
 import sys
 import time
 from collections import defaultdict
@@ -42,6 +43,7 @@ class Timers:
 
     def __init__(self):
         self.seconds, self.calls, self._depth = defaultdict(float), defaultdict(int), defaultdict(int)
+        self.durations: dict[str, list[float]] = defaultdict(list)
 
     def wrap(self, owner, name: str, stage: str, restore: list):
         original = getattr(owner, name)
@@ -55,8 +57,10 @@ class Timers:
             finally:
                 self._depth[stage] -= 1
                 if not self._depth[stage]:
-                    self.seconds[stage] += time.perf_counter() - t
+                    dt = time.perf_counter() - t
+                    self.seconds[stage] += dt
                     self.calls[stage] += 1
+                    self.durations[stage].append(dt)
 
         setattr(owner, name, timed)
         restore.append((owner, name, original))
@@ -187,7 +191,6 @@ TRAIN_ORDER = (
     "data: waiting for the next batch",
     "preprocessor",
     "set-up: dataset, policy, optimizer",
-    LOOP,
 )
 
 
@@ -260,6 +263,8 @@ def train_profile(name: str, checkpoint: Path, out: Path, args) -> dict:
         "updates": c.get("update (LeRobot's update_policy)", 0),
         "seconds": s,
         "calls": c,
+        "median_s": {k: statistics.median(v) for k, v in timers.durations.items() if v},
+        "first_s": {k: v[0] for k, v in timers.durations.items() if v},
     }
 
 
@@ -315,7 +320,7 @@ def train_report(results: dict, args) -> str:
     names = list(results)
     lines = [
         f"`lerobot-train` for {args.train_steps} updates with each checkpoint's own training configuration: "
-        "seconds per update, set-up in seconds once (share of the run)",
+        "median seconds per call (the first call's, with start-up and warm-up, in brackets)",
         "",
         f"| stage | {' | '.join(names)} |",
         "|---|" + "---|" * len(names),
@@ -324,9 +329,8 @@ def train_report(results: dict, args) -> str:
         cells = []
         for n in names:
             r = results[n]
-            v = r["seconds"].get(stage)
-            per = v if stage.startswith("set-up") else v / max(r["updates"], 1)  # set-up: once, in seconds
-            cells.append("-" if not v else f"{per:.3f} ({100 * v / r['total_s']:.0f}%)")
+            m, first = r["median_s"].get(stage), r["first_s"].get(stage)
+            cells.append("-" if m is None else f"{m:.3f} ({first:.2f})")
         if any(c != "-" for c in cells):
             lines.append(f"| {stage} | {' | '.join(cells)} |")
     lines.append(f"| **whole run (s)** | {' | '.join(f'{results[n]["total_s"]:.1f}' for n in names)} |")

@@ -7,8 +7,9 @@ as its value. For PatchWAM (``cpu-small``, 64x64, 4-d state and actions: MetaWor
 ACT and Diffusion Policy (the comparison's ``PEERS`` settings) it times one training update (forward,
 backward, gradient clipping, AdamW step) in fp32 and under bf16 autocast, at each ``--batches``
 size, interleaved round-robin in one process so that a shared machine's load falls on all alike:
-p50 over ``--repeats`` updates after two warm-ups, samples per second, and each configuration's rate
-as a multiple of its model's fp32 rate at the first batch size. PatchWAM's bf16 is
+p50 over ``--repeats`` updates after two warm-ups, samples per second, each configuration's rate
+as a multiple of its model's fp32 rate at the first batch size, and what bounds it: the update's
+FLOPs (torch's counter) and its time over those FLOPs at the matmul rate measured in the same run. PatchWAM's bf16 is
 ``--policy.dtype=bfloat16`` (fp32 master weights, autocast forward); the peers' is what LeRobot's
 ``--policy.use_amp=true`` does on this machine (accelerate's bf16 autocast).
 """
@@ -28,6 +29,7 @@ from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
 
 from .harness import peers
 from .harness.peers import ACT_DIM, IMAGE, STATE
+from .harness.timing import flops, matmul_rate
 
 MODELS = ("PatchWAM", "ACT", "Diffusion Policy")
 
@@ -100,26 +102,35 @@ def main(argv: list[str] | None = None):
             call()
             if r >= 2:
                 times[i].append(time.perf_counter() - t)
-    for row, t in zip(rows, times):
+    rate = {p: matmul_rate(getattr(torch, p)) for p in args.precisions}  # in the same run
+    for row, t, call in zip(rows, times, calls):
         row["p50_s"] = float(np.percentile(t, 50))
         row["samples_per_s"] = row["batch"] / row["p50_s"]
+        row["gflop"] = flops(call) / 1e9  # forward and backward of one update
+        row["x_floor"] = row["p50_s"] / (row["gflop"] * 1e9 / rate[row["precision"]])
     for row in rows:
         base = next(r for r in rows if r["model"] == row["model"])
         row["rate_over_fp32_first_batch"] = row["samples_per_s"] / base["samples_per_s"]
     result = {
         "machine": f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
         f"{torch.get_num_threads()} thread(s)",
+        "matmul_gflop_per_s": {p: r / 1e9 for p, r in rate.items()},
         "rows": rows,
     }
     (args.output / "results.json").write_text(json.dumps(result, indent=2))
     lines = [
-        "| model | precision | batch | update p50 (s) | samples/s | rate / fp32 first batch |",
-        "|---|---|---|---|---|---|",
+        "| model | precision | batch | update p50 (s) | samples/s | rate / fp32 first batch | GFLOP / update | x floor |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r['model']} | {r['precision']} | {r['batch']} | {r['p50_s']:.3f} | {r['samples_per_s']:.1f} | "
-        f"{r['rate_over_fp32_first_batch']:.2f} |"
+        f"{r['rate_over_fp32_first_batch']:.2f} | {r['gflop']:.1f} | {r['x_floor']:.1f} |"
         for r in rows
+    ]
+    rates = ", ".join(f"{p} {r / 1e9:.0f}" for p, r in rate.items())
+    lines += [
+        "",
+        f"Matmul rate in the same run (1024 x 1024, GFLOP/s): {rates}. x floor: the update's time over its FLOPs at that rate.",
     ]
     (args.output / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

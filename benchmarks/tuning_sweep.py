@@ -38,7 +38,9 @@ gathered, with every run's flags, updates and training and evaluation time, into
 ``sweep.json``; ``--report-only --from FILE`` rebuilds ``sweep.md`` from such a file alone (the
 published one is ``benchmarks/results/tuning_sweep.json``). Resumable in the same way as the
 comparison: data, codecs, finished trainings and evaluated blocks are reused, and processes given
-disjoint ``--tasks`` or ``--models`` share one ``--output``.
+disjoint ``--tasks`` or ``--models`` share one ``--output``. On a fresh clone, ``--restore
+benchmarks/results/tuning_sweep.json`` first writes the published runs as finished (on a machine of
+their kind: the folder then refuses another), so the sweep goes on where it was published.
 """
 
 from __future__ import annotations
@@ -151,9 +153,13 @@ def combined(scores: dict[str, tuple[float, float]], points: dict) -> dict[str, 
     return {"from": [first, second], **points[first], **points[second]}
 
 
+def run_dir_of(out: Path, task: str, model: str, point: str) -> Path:
+    return out / "runs" / task / model.replace(" ", "_") / point.replace(" ", "_").replace(",", "")
+
+
 def run_point(model, point, flags, task, data, codec, out, args) -> dict:
     """Train one setting on one task, evaluate it on the tuning seeds -> the run's record."""
-    run_dir = out / "runs" / task / model.replace(" ", "_") / point.replace(" ", "_").replace(",", "")
+    run_dir = run_dir_of(out, task, model, point)
     done = run_dir / "run.json"
     if done.exists():
         return json.loads(done.read_text())
@@ -287,6 +293,21 @@ def chosen(runs: list[dict], tasks=TUNING_TASKS) -> dict[str, dict]:
     return out
 
 
+def restore(out: Path, sweep_json: Path) -> int:
+    """Writes the runs of a published ``sweep.json`` under ``out`` as finished where ``out`` lacks
+    them, so that a fresh clone continues a sweep without redoing it; returns how many."""
+    restored, published = 0, json.loads(sweep_json.read_text())
+    if published.get("redo") and not (out / "redo.json").exists():
+        (out / "redo.json").write_text(json.dumps(published["redo"], indent=2))
+    for r in published["runs"]:
+        done = run_dir_of(out, r["task"], r["model"], r["point"]) / "run.json"
+        if not done.exists():
+            done.parent.mkdir(parents=True, exist_ok=True)
+            done.write_text(json.dumps(r, indent=2))
+            restored += 1
+    return restored
+
+
 def gather(out: Path) -> list[dict]:
     return [json.loads(f.read_text()) for f in sorted((out / "runs").glob("*/*/*/run.json"))]
 
@@ -343,6 +364,9 @@ def main(argv: list[str] | None = None):
     p.add_argument("--episodes-eval", type=int, default=TUNING_EPISODES)
     p.add_argument("--report-only", action="store_true", help="write the table of the finished runs")
     p.add_argument("--redo", nargs="+", default=[], help="TASK/MODEL/SETTING runs to redo (the rerun rule)")
+    p.add_argument(
+        "--restore", type=Path, default=None, help="a published sweep.json whose runs count as finished here"
+    )
     p.add_argument("--reason", default="", help="why --redo: crashed, or shared its core")
     p.add_argument("--from", dest="source", type=Path, default=None, help="a sweep.json to report from")
     args = p.parse_args(argv)
@@ -353,6 +377,8 @@ def main(argv: list[str] | None = None):
         for k, v in vars(args).items()
         if k in ("budget_minutes", "image_size", "episodes", "episodes_eval")
     }
+    if args.restore:
+        print(f"Restored {restore(out, args.restore)} finished runs from {args.restore}", flush=True)
     for run in args.redo:
         redo(out, run, args.reason)
     if args.source:

@@ -104,6 +104,11 @@ def test_every_setting_gets_the_same_training_and_the_seventh_merges_the_two_bes
     assert (tmp_path / "report" / "sweep.md").read_text() == table
     assert f"Machine: {machine()['cpu']}" in table and "Redone: none." in table
 
+    # a fresh clone: the published runs restored as finished, nothing trained again
+    fresh = tmp_path / "fresh"
+    tuning_sweep.main(["--output", str(fresh), "--report-only", "--restore", str(copy)])
+    assert (fresh / "sweep.md").read_text() == table and fake.trained == []
+
     # the rerun rule: a redo is listed with its reason and run again, nothing else is
     with pytest.raises(SystemExit, match="--reason"):
         tuning_sweep.main([*argv, "--redo", "peg-insert-side-v3/ACT/lr_3e-4"])

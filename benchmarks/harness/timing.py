@@ -1,4 +1,5 @@
-"""Timing a call, and the latency of a saved checkpoint's chunk."""
+"""Timing a call, counting its FLOPs against the machine's matmul rate, and the latency of a saved
+checkpoint's chunk."""
 
 from __future__ import annotations
 
@@ -45,3 +46,27 @@ def chunk_latency(ckpt: Path, repeats: int = 5) -> float:
     obs = {k: torch.rand(1, *f.shape) for k, f in cfg.input_features.items()}
     obs["task"] = ["Pick up the object"]
     return median_time(chunk_call(policy, obs), repeats, warmup=1)
+
+
+def matmul_rate(dtype, n: int = 1024, repeats: int = 20) -> float:
+    """FLOP/s of an n x n x n matmul in ``dtype``, best of ``repeats``."""
+    import torch
+
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    for _ in range(3):
+        a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t)
+    return 2 * n**3 / best
+
+
+def flops(call) -> int:
+    """FLOPs of ``call()`` (forward and, where it runs one, backward), by torch's counter."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        call()
+    return counter.get_total_flops()
