@@ -25,8 +25,9 @@ The protocol, fixed before any run (``POINTS``, ``TUNING_TASKS``, ``TUNING_SEED`
   reported table), for the task's longest demonstration plus 50% steps. A setting's score is its
   success averaged over the two tasks, ties broken by the average of each task's median max
   reward. The best of a model's seven is its setting in the comparison's table.
-- **Rerun rule**: a run is redone only if it crashed or shared its core with another heavy
-  process; each redo is listed in ``redo.json`` with its reason. A training stopped before its
+- **Rerun rule**: a run is redone only if it crashed, shared its core with another heavy process,
+  or ran while the other core did anything but the other tuning task's sweep (the two processes
+  run together, nothing beside them); each redo is listed in ``redo.json`` with its reason. A training stopped before its
   budget (an interrupted sweep) starts again from scratch.
 - **One kind of machine**: every run records the CPU it ran on (``harness/machine.py``), and a
   folder whose runs were made on another kind refuses new ones: minutes are not comparable

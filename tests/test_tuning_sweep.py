@@ -138,3 +138,16 @@ def test_the_combined_setting_waits_for_every_change_and_takes_the_next_best_on_
 def test_every_model_declares_the_same_number_of_settings():
     assert {len(p) for p in tuning_sweep.POINTS.values()} == {6}
     assert set(tuning_sweep.POINTS) == set(tuning_sweep.OPTIMIZER) == set(tuning_sweep.MODELS)
+
+
+def test_the_published_sweep_rebuilds_from_its_file_and_lists_every_redo(tmp_path):
+    published = Path(__file__).parents[1] / "benchmarks" / "results" / "tuning_sweep.json"
+    sweep = json.loads(published.read_text())
+    tuning_sweep.main(["--output", str(tmp_path), "--report-only", "--from", str(published)])
+    table = (tmp_path / "sweep.md").read_text()
+    results = (Path(__file__).parents[1] / "benchmarks" / "RESULTS.md").read_text()
+    assert all(line in results for line in table.splitlines() if line.startswith("| ") and "---" not in line)
+    for entry in sweep["redo"]:  # each with its reason, its episodes kept, out of every score
+        assert entry["reason"] and len(entry["episodes"]) == tuning_sweep.TUNING_EPISODES
+        assert entry["run"] in table
+    assert sweep["chosen"] == tuning_sweep.chosen(sweep["runs"])
