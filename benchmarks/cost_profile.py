@@ -77,22 +77,32 @@ def timed_stages(timers: Timers):
     from lerobot_patchwam.patchwam.modeling_patchwam import PatchWAMModel, PatchWAMPolicy
     from lerobot_patchwam.sim.metaworld import CheapMetaworldEnv
 
+    wraps: list[tuple] = []
+    w = lambda owner, name, stage: wraps.append((owner, name, stage))  # noqa: E731
+    w(gym.vector.SyncVectorEnv, "step", "env: step (physics + observation draw)")
+    w(gym.vector.SyncVectorEnv, "reset", "env: reset (the first builds each MuJoCo scene)")
+    w(sawyer.SawyerXYZEnv, "render", "  of which MuJoCo draws")
+    w(CheapMetaworldEnv, "render", "env: frames filmed for the video")
+    w(lerobot_eval, "write_video", "video writing (threads, overlapping)")
+    w(lerobot_eval, "make_policy", "set-up: loading the policy")
+    w(lerobot_eval, "make_env", "set-up: making the envs")
+    w(PatchWAMPolicy, "_prefix", "  chunk: prefix (text, state, frame encoding)")
+    w(TextFeatureCache, "__call__", "    of which text features (cached)")
+    w(PatchWAMPolicy, "_encode_frame", "    of which frame encoding")
+    w(PatchWAMModel, "velocity", "  chunk: network calls (solver steps)")
+    w(PatchWAMModel, "cached_velocity", "  chunk: network calls (solver steps)")
+    w(PatchWAMModel, "cache_prefix", "  chunk: clean prefix, once")
+    w(PatchWAMModel, "decode_actions", "  chunk: action decoding")
+    with applied(timers, wraps):
+        yield
+
+
+@contextlib.contextmanager
+def applied(timers: Timers, wraps: list[tuple]):
+    """Timers around each ``(owner, method, stage)`` and LeRobot's processor pipelines, removed on exit."""
     restore: list = []
-    w = timers.wrap
-    w(gym.vector.SyncVectorEnv, "step", "env: step (physics + observation draw)", restore)
-    w(gym.vector.SyncVectorEnv, "reset", "env: reset (the first builds each MuJoCo scene)", restore)
-    w(sawyer.SawyerXYZEnv, "render", "  of which MuJoCo draws", restore)
-    w(CheapMetaworldEnv, "render", "env: frames filmed for the video", restore)
-    w(lerobot_eval, "write_video", "video writing (threads, overlapping)", restore)
-    w(lerobot_eval, "make_policy", "set-up: loading the policy", restore)
-    w(lerobot_eval, "make_env", "set-up: making the envs", restore)
-    w(PatchWAMPolicy, "_prefix", "  chunk: prefix (text, state, frame encoding)", restore)
-    w(TextFeatureCache, "__call__", "    of which text features (cached)", restore)
-    w(PatchWAMPolicy, "_encode_frame", "    of which frame encoding", restore)
-    w(PatchWAMModel, "velocity", "  chunk: network calls (solver steps)", restore)
-    w(PatchWAMModel, "cached_velocity", "  chunk: network calls (solver steps)", restore)
-    w(PatchWAMModel, "cache_prefix", "  chunk: clean prefix, once", restore)
-    w(PatchWAMModel, "decode_actions", "  chunk: action decoding", restore)
+    for owner, name, stage in wraps:
+        timers.wrap(owner, name, stage, restore)
     try:
         with pipelines_timed(timers):
             yield
@@ -203,24 +213,20 @@ def timed_training(timers: Timers, policy_cls):
     from torch.optim.lr_scheduler import LRScheduler
     from torch.utils.data.dataloader import _BaseDataLoaderIter
 
-    restore: list = []
-    w = timers.wrap
-    w(lerobot_train, "update_policy", "update (LeRobot's update_policy)", restore)
-    w(policy_cls, "forward", "  forward (the policy's loss)", restore)
-    w(accelerate.Accelerator, "backward", "  backward", restore)
-    w(accelerate.Accelerator, "clip_grad_norm_", "  gradient clipping", restore)
+    wraps: list[tuple] = []
+    w = lambda owner, name, stage: wraps.append((owner, name, stage))  # noqa: E731
+    w(lerobot_train, "update_policy", "update (LeRobot's update_policy)")
+    w(policy_cls, "forward", "  forward (the policy's loss)")
+    w(accelerate.Accelerator, "backward", "  backward")
+    w(accelerate.Accelerator, "clip_grad_norm_", "  gradient clipping")
     for opt in (torch.optim.Adam, torch.optim.AdamW):
-        w(opt, "step", "  optimizer step", restore)
-    w(LRScheduler, "step", "  learning-rate schedule", restore)
-    w(_BaseDataLoaderIter, "__next__", "data: waiting for the next batch", restore)
+        w(opt, "step", "  optimizer step")
+    w(LRScheduler, "step", "  learning-rate schedule")
+    w(_BaseDataLoaderIter, "__next__", "data: waiting for the next batch")
     for name in ("make_train_eval_datasets", "make_policy", "make_optimizer_and_scheduler"):
-        w(lerobot_train, name, "set-up: dataset, policy, optimizer", restore)
-    try:
-        with pipelines_timed(timers):
-            yield
-    finally:
-        for owner, name, original in reversed(restore):
-            setattr(owner, name, original)
+        w(lerobot_train, name, "set-up: dataset, policy, optimizer")
+    with applied(timers, wraps):
+        yield
 
 
 def train_profile(name: str, checkpoint: Path, out: Path, args) -> dict:
@@ -291,50 +297,44 @@ ORDER = (
 )
 
 
-def report(results: dict, args) -> str:
+def stage_table(title: str, results: dict, stages, cell, total: str) -> list[str]:
+    """A markdown table: one row per stage that any model has, one column per model."""
     names = list(results)
-    lines = [
-        f"One `lerobot-eval` of {args.episodes} episodes in one batch on {args.task} ({args.image_size}x{args.image_size}, "
-        f"{args.episode_length} steps at most, seeds {args.seed}+): seconds (share of the evaluation)",
-        "",
-        f"| stage | {' | '.join(names)} |",
-        "|---|" + "---|" * len(names),
-    ]
-    for stage in ORDER:
-        cells = []
-        for n in names:
-            r = results[n]
-            v = r["seconds"].get(stage)
-            cells.append("-" if not v else f"{v:.1f} ({100 * v / r['total_s']:.0f}%)")
+    lines = [title, "", f"| stage | {' | '.join(names)} |", "|---|" + "---|" * len(names)]
+    for stage in stages:
+        cells = [cell(results[n], stage) for n in names]
         if any(c != "-" for c in cells):
             lines.append(f"| {stage} | {' | '.join(cells)} |")
-    lines.append(f"| **whole evaluation** | {' | '.join(f'{results[n]["total_s"]:.1f}' for n in names)} |")
-    lines.append(
-        f"| batched env steps / chunks | {' | '.join(f'{results[n]["env_steps"] // args.episodes} / {results[n]["chunks"]}' for n in names)} |"
+    lines.append(f"| **{total}** | {' | '.join(f'{results[n]["total_s"]:.1f}' for n in names)} |")
+    return lines
+
+
+def report(results: dict, args) -> str:
+    def cell(r, stage):
+        v = r["seconds"].get(stage)
+        return "-" if not v else f"{v:.1f} ({100 * v / r['total_s']:.0f}%)"
+
+    title = (
+        f"One `lerobot-eval` of {args.episodes} episodes in one batch on {args.task} ({args.image_size}x{args.image_size}, "
+        f"{args.episode_length} steps at most, seeds {args.seed}+): seconds (share of the evaluation)"
     )
-    lines.append(f"| success | {' | '.join(f'{100 * results[n]["success"]:.0f}%' for n in names)} |")
+    lines = stage_table(title, results, ORDER, cell, "whole evaluation")
+    steps = " | ".join(f"{r['env_steps'] // args.episodes} / {r['chunks']}" for r in results.values())
+    lines.append(f"| batched env steps / chunks | {steps} |")
+    lines.append(f"| success | {' | '.join(f'{100 * r["success"]:.0f}%' for r in results.values())} |")
     return "\n".join(lines) + "\n"
 
 
 def train_report(results: dict, args) -> str:
-    names = list(results)
-    lines = [
+    def cell(r, stage):
+        m, first = r["median_s"].get(stage), r["first_s"].get(stage)
+        return "-" if m is None else f"{m:.3f} ({first:.2f})"
+
+    title = (
         f"`lerobot-train` for {args.train_steps} updates with each checkpoint's own training configuration: "
-        "median seconds per call (the first call's, with start-up and warm-up, in brackets)",
-        "",
-        f"| stage | {' | '.join(names)} |",
-        "|---|" + "---|" * len(names),
-    ]
-    for stage in TRAIN_ORDER:
-        cells = []
-        for n in names:
-            r = results[n]
-            m, first = r["median_s"].get(stage), r["first_s"].get(stage)
-            cells.append("-" if m is None else f"{m:.3f} ({first:.2f})")
-        if any(c != "-" for c in cells):
-            lines.append(f"| {stage} | {' | '.join(cells)} |")
-    lines.append(f"| **whole run (s)** | {' | '.join(f'{results[n]["total_s"]:.1f}' for n in names)} |")
-    return "\n".join(lines) + "\n"
+        "median seconds per call (the first call's, with start-up and warm-up, in brackets)"
+    )
+    return "\n".join(stage_table(title, results, TRAIN_ORDER, cell, "whole run (s)")) + "\n"
 
 
 def main(argv: list[str] | None = None):
