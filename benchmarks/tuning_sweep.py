@@ -59,7 +59,7 @@ from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demon
 
 from .harness.evaluation import episode_results, evaluated
 from .harness.machine import machine, same_machine
-from .harness.peers import MODELS, description
+from .harness.peers import MODELS, POLICY_TYPES, description
 from .harness.training import train
 
 TUNING_TASKS = ("button-press-topdown-v3", "peg-insert-side-v3")  # one easy, one medium
@@ -125,8 +125,6 @@ POINTS: dict[str, dict[str, dict[str, str]]] = {
     },
 }
 
-POLICY_TYPE = {"PatchWAM": "patchwam", "ACT": "act", "Diffusion Policy": "diffusion"}
-
 
 def point_flags(model: str, point: str, budget_minutes: float, points: dict) -> dict[str, str]:
     """The ``lerobot-train`` flags a setting adds to the comparison's command of ``model``."""
@@ -170,7 +168,7 @@ def run_point(model, point, flags, task, data, codec, out, args) -> dict:
         batch_size=8,
         budget_minutes=args.budget_minutes,
         eval_every_minutes=None,
-        flags={t: {} for t in POLICY_TYPE.values()} | {POLICY_TYPE[model]: flags},
+        flags={t: {} for t in POLICY_TYPES.values()} | {POLICY_TYPES[model]: flags},
     )
     training = train(model, data, codec, run_dir, TRAINING_SEED, train_args)
     load_after = os.getloadavg()
@@ -199,7 +197,7 @@ def run_point(model, point, flags, task, data, codec, out, args) -> dict:
         "eval_s": res["eval_s"],
         "episode_length": env.episode_length,
         "load_1min": [load_before[0], load_after[0]],
-        "machine": machine(),
+        "machine": training["machine"],  # what the training ran on (harness/training.py)
         "episodes": episode_results(where, args.episodes_eval, TUNING_SEED),
     }
     done.write_text(json.dumps(record_, indent=2))

@@ -67,6 +67,7 @@ PEERS = {
 
 
 MODELS = ("PatchWAM", *PEERS)
+POLICY_TYPES = {"PatchWAM": "patchwam", **{m: t for m, (t, _) in PEERS.items()}}  # model -> --policy.type
 
 
 # Updates between checkpoints: the stop loses at most this many updates. On a busy 2-core machine
@@ -122,13 +123,12 @@ def tuned_flags(sweep_json: Path, budget_minutes: float) -> dict[str, dict[str, 
         raise SystemExit(
             f"--settings {sweep_json}: the sweep has chosen no setting yet (no model scored on both tasks)."
         )
-    types = {"PatchWAM": "patchwam", **{m: t for m, (t, _) in PEERS.items()}}
     out = {}
     for model, c in chosen.items():
         flags = dict(c["flags"])
         if "scheduler.budget_s" in flags:
             flags["scheduler.budget_s"] = str(60 * budget_minutes)
-        out[types[model]] = flags
+        out[POLICY_TYPES[model]] = flags
     return out
 
 
