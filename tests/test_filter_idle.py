@@ -103,7 +103,7 @@ def test_actions_of_another_dimension_are_refused_before_writing(tmp_path, capsy
 
 def test_a_failure_leaves_nothing_behind(source, tmp_path, monkeypatch):
     calls = []
-    stored = fi._stored_frame
+    stored = fi.stored_frame
 
     def failing(item, feats):
         calls.append(1)
@@ -111,7 +111,7 @@ def test_a_failure_leaves_nothing_behind(source, tmp_path, monkeypatch):
             raise RuntimeError("disk full")
         return stored(item, feats)
 
-    monkeypatch.setattr(fi, "_stored_frame", failing)
+    monkeypatch.setattr(fi, "stored_frame", failing)
     with pytest.raises(RuntimeError, match="disk full"):
         fi.filter_idle(source, tmp_path / "active", tolerance=1e-3, progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["source"]  # no copy, no partial folder, no report

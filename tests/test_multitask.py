@@ -112,3 +112,32 @@ def test_the_instruction_reaches_the_actions_for_the_same_observation_and_noise(
     drawer = chunk(TASK_DESCRIPTIONS["drawer-open-v3"])
     torch.testing.assert_close(chunk(TASK_DESCRIPTIONS["drawer-open-v3"]), drawer, rtol=0, atol=0)
     assert (chunk(TASK_DESCRIPTIONS["window-close-v3"]) - drawer).abs().max() > 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "pair", [("drawer-open-v3", "drawer-close-v3"), ("window-open-v3", "window-close-v3")]
+)
+def test_a_half_open_scene_lets_either_task_of_a_pair_be_done(pair):
+    import numpy as np
+
+    from lerobot_patchwam.sim.metaworld import HALFWAY, CheapMetaworldEnv
+
+    for task in pair:
+        plain, halfway = CheapMetaworldEnv(task, 32, 32), CheapMetaworldEnv(task, 32, 32, start_halfway=True)
+        p, _ = plain.reset(seed=0)
+        h, _ = halfway.reset(seed=0)
+        joint, position = HALFWAY[task]
+        at = halfway._env.data.qpos[9] if joint == "drawer" else halfway._env.data.joint(joint).qpos[0]
+        assert at == pytest.approx(position)
+        assert not np.array_equal(h["pixels"], p["pixels"])  # the scene shows it half open
+        *_, info = halfway.step(np.zeros(4, dtype=np.float32))
+        assert not info["is_success"]  # not done by starting there
+        for _ in range(200):  # and the scripted expert does the task from there
+            *_, terminated, _, info = halfway.step(halfway.expert_action())
+            if terminated:
+                break
+        assert info["is_success"], task
+        plain.close(), halfway.close()
+    with pytest.raises(ValueError, match="has neither"):
+        CheapMetaworldEnv("reach-v3", 32, 32, start_halfway=True)

@@ -125,7 +125,7 @@ def run_comparison(argv, monkeypatch, fake):
     monkeypatch.setattr(
         policy_comparison,
         "fit_codec",
-        lambda data, codec, patch_size, token_dim: (
+        lambda data, codec, patch_size, token_dim, **composed: (
             fake.codecs.append((codec.name, patch_size, token_dim)),
             codec.mkdir(parents=True),
         ),
@@ -272,6 +272,36 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
     assert not any(
         line.startswith(("| reach-v3 | PatchWAM |", "| drawer-open-v3 | ACT |")) for line in md.splitlines()
     )
+
+
+@pytest.mark.slow
+def test_the_told_task_check_evaluates_each_pair_half_open_told_its_own_and_its_partners_instruction(
+    tmp_path, monkeypatch
+):
+    tasks = ("drawer-open-v3", "drawer-close-v3")
+    monkeypatch.setattr(policy_comparison, "MT10_TASKS", tasks)
+    fake = FakeCLIs()
+    common = ["--episodes", "1", "--image-size", "32", "--seeds", "0", "--eval-episodes", "2"]
+    run_comparison(["--multitask", "--output", str(tmp_path), *common], monkeypatch, fake)
+    halfway = [e for e in fake.evaluated if e.get("env.start_halfway") == "true"]
+    told = {
+        (e["env.task"], "PatchWAM" in e["policy.path"], e.get("env.task_description_override"))
+        for e in halfway
+    }
+    assert told == {
+        ("drawer-open-v3", True, None),
+        ("drawer-open-v3", True, TASK_DESCRIPTIONS["drawer-close-v3"]),
+        ("drawer-open-v3", False, None),  # ACT takes no instruction: its own only
+        ("drawer-close-v3", True, None),
+        ("drawer-close-v3", True, TASK_DESCRIPTIONS["drawer-open-v3"]),
+        ("drawer-close-v3", False, None),
+    }
+    md = (tmp_path / "results.md").read_text()
+    assert "| drawer-open-v3 | PatchWAM | 0 | 100% (34-100) | 0% (0-66) | -100 |" in md
+    assert "| drawer-close-v3 | ACT | 0 | 50% (9-91) | - | - |" in md
+    # the half-open rows stay out of the pools of the own and wrong instructions
+    pooled = json.loads((tmp_path / "results.json").read_text())["pooled"]
+    assert set(pooled) == {"PatchWAM, own instruction", "PatchWAM, wrong instruction", "ACT, own instruction"}
 
 
 @pytest.mark.slow

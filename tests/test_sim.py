@@ -9,6 +9,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_patchwam.sim import record as record_module
 from lerobot_patchwam.sim.baselines import zero_action_success
+from lerobot_patchwam.sim.outcomes import read_outcomes
 from lerobot_patchwam.sim.record import record
 from lerobot_patchwam.sim.tasks import make_expert_env
 
@@ -135,13 +136,21 @@ def test_record_train_eval_through_the_real_clis(tmp_path, task, env_type):
         "--env.observation_height=32",
         "--env.observation_width=32",
         "--env.episode_length=5",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
         "--policy.device=cpu",
         f"--output_dir={tmp_path / 'eval'}",
+        f"--env.outcomes_path={tmp_path / 'outcomes.jsonl'}",
     )
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 1
+    assert info["overall"]["n_episodes"] == 2
+    # each counted episode's grasp and lift, and nothing of the resets after them
+    outcomes = read_outcomes(tmp_path / "outcomes.jsonl")
+    assert sorted(outcomes) == [1000, 1001] and all(o["task"] == task for o in outcomes.values())
+    successes = info["per_task"][0]["metrics"]["successes"]  # lerobot-eval's, episode k on seed 1000 + k
+    assert [outcomes[1000 + k]["success"] for k in range(2)] == successes
+    assert all(o["steps"] == 5 or o["success"] for o in outcomes.values())  # an episode ends at success
+    assert all((o["max_lift"] is None) == (task == "FetchReach") for o in outcomes.values())
     if env_type == "patchwam_metaworld":
         steps_on_stock_metaworld(ckpt, task, steps=3)
 

@@ -25,12 +25,11 @@ import os
 from pathlib import Path
 
 import numpy as np
-import torch
 from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_STATE
 from tqdm import tqdm
 
 from ..data.reading import open_dataset
-from ..data.writing import atomic_dataset
+from ..data.writing import atomic_dataset, stored_frame
 
 
 def idle_steps(action: np.ndarray, state: np.ndarray, tolerance: float) -> np.ndarray:
@@ -50,17 +49,6 @@ def steps_to_remove(idle: np.ndarray) -> np.ndarray:
 
 def report_path(output: Path) -> Path:
     return output.parent / f"{output.name}.idle_report.json"
-
-
-def _stored_frame(item: dict, features: dict) -> dict:
-    """A frame as ``add_frame`` takes it: images back to (h, w, 3) uint8, exactly as they were stored."""
-    frame = {"task": item["task"]}
-    for key in features:
-        value = item[key]
-        if features[key]["dtype"] in ("image", "video"):
-            value = (value * 255).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0)
-        frame[key] = value.numpy() if isinstance(value, torch.Tensor) else value
-    return frame
 
 
 def filter_idle(
@@ -117,7 +105,7 @@ def filter_idle(
         )
         for indices in kept:
             for i in indices.tolist():
-                target.add_frame(_stored_frame(source[i], features))
+                target.add_frame(stored_frame(source[i], features))
                 bar.update(1)
             target.save_episode()
         bar.close()

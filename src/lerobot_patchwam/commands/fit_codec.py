@@ -3,7 +3,10 @@
     patchwam-fit-codec --dataset-root data/drawer-open --output data/drawer-open-codec
 
 The codec itself (:class:`~lerobot_patchwam.core.image_codecs.PCAPatchCodec`) is a frozen part of
-the model; this command reads a dataset's frames, fits it, and writes its folder atomically.
+the model; this command reads a dataset's frames, fits it, and writes its folder atomically. A
+dataset of several cameras is fitted on its frames composed as the policy composes them:
+
+    patchwam-fit-codec --dataset-root data/pick-2cam --output data/pick-2cam-codec --image-size 96 64 --row-heights 64 32
 """
 
 from __future__ import annotations
@@ -15,23 +18,40 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from ..core.cameras import compose_cameras
 from ..core.image_codecs import PCAPatchCodec
 from ..data.atomic import atomic_folder
 from ..data.reading import open_dataset
+from ..patchwam.configuration_patchwam import default_camera_layout
 from ..world_model.metrics import psnr
 
 
-def dataset_frames(root: Path, image_key: str | None = None, max_frames: int = 4096) -> Tensor:
-    """Up to ``max_frames`` frames, evenly spaced, of one camera of a local LeRobotDataset."""
+def dataset_frames(
+    root: Path,
+    image_key: str | None = None,
+    max_frames: int = 4096,
+    image_size: tuple[int, int] | None = None,
+    row_heights: list[int] | None = None,
+) -> Tensor:
+    """Up to ``max_frames`` frames, evenly spaced, of a local LeRobotDataset: of ``image_key``, or
+    of its one camera, or, for several cameras, composed as the policy composes them (the paper's
+    layout: the first camera on top, the others side by side below; ``image_size``, the policy's,
+    defaults to the first camera's size, and ``row_heights`` to equal rows)."""
     dataset = open_dataset(root, "local/frames")
     cameras = dataset.meta.camera_keys
     if not cameras:
         raise ValueError(f"The dataset at {root} has no camera features to fit an image codec to.")
-    key = image_key or cameras[0]
-    if key not in cameras:
-        raise ValueError(f"The dataset has no camera `{key}`; its cameras are {cameras}.")
+    if image_key is not None and image_key not in cameras:
+        raise ValueError(f"The dataset has no camera `{image_key}`; its cameras are {cameras}.")
+    keys = [image_key] if image_key else cameras
     step = max(1, math.ceil(len(dataset) / max_frames))
-    return torch.stack([dataset[i][key] for i in range(0, len(dataset), step)])
+    items = [dataset[i] for i in range(0, len(dataset), step)]
+    frames = {k: torch.stack([it[k] for it in items]) for k in keys}
+    if len(keys) == 1:
+        return frames[keys[0]]
+    size = tuple(image_size) if image_size else tuple(frames[keys[0]].shape[-2:])
+    layout = default_camera_layout(keys)
+    return compose_cameras(frames, layout, size, row_heights)
 
 
 def fit_codec(
@@ -41,9 +61,12 @@ def fit_codec(
     token_dim: int = 48,
     image_key: str | None = None,
     overwrite: bool = False,
+    image_size: tuple[int, int] | None = None,
+    row_heights: list[int] | None = None,
 ) -> dict:
-    """Fit a :class:`PCAPatchCodec` to a dataset's frames and save it to ``output`` (atomically)."""
-    frames = dataset_frames(Path(root), image_key)
+    """Fit a :class:`PCAPatchCodec` to a dataset's frames (composed, for several cameras: see
+    :func:`dataset_frames`) and save it to ``output`` (atomically)."""
+    frames = dataset_frames(Path(root), image_key, image_size=image_size, row_heights=row_heights)
     codec = PCAPatchCodec.fit(frames, patch_size, token_dim)
     grid = (frames.shape[-2] // patch_size, frames.shape[-1] // patch_size)
     reconstruction_psnr = psnr(codec.decode(codec.encode(frames), grid), frames).mean().item()
@@ -58,12 +81,34 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--output", type=Path, required=True, help="folder to write the codec to")
     p.add_argument("--patch-size", type=int, default=8)
     p.add_argument("--token-dim", type=int, default=48)
-    p.add_argument("--image-key", default=None, help="camera to fit (default: the dataset's first)")
+    p.add_argument("--image-key", default=None, help="one camera to fit (default: every camera, composed)")
+    p.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        default=None,
+        metavar=("H", "W"),
+        help="size of the composed frame of several cameras: the policy's `image_size` (default: the first camera's)",
+    )
+    p.add_argument(
+        "--row-heights",
+        type=int,
+        nargs="+",
+        default=None,
+        help="height of each camera row of the composed frame: the policy's `camera_row_heights`",
+    )
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
     try:
         info = fit_codec(
-            args.dataset_root, args.output, args.patch_size, args.token_dim, args.image_key, args.overwrite
+            args.dataset_root,
+            args.output,
+            args.patch_size,
+            args.token_dim,
+            args.image_key,
+            args.overwrite,
+            args.image_size,
+            args.row_heights,
         )
     except (FileExistsError, ValueError) as err:
         p.error(str(err))

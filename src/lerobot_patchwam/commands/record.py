@@ -6,6 +6,13 @@
 Several tasks (comma-separated, or ``mt10`` for MetaWorld's MT10 set) go into one dataset, each
 episode carrying its task's description as its ``task`` string.
 
+``--action-free`` records video without action labels, for PatchWAM's future-frame term: each
+frame's action is a placeholder marked missing (``missing_action_is_pad``, see
+:mod:`lerobot_patchwam.data.action_free`); ``patchwam-mix`` puts it beside labelled data.
+
+    patchwam-record --task hammer-v3 --episodes 20 --action-free --action-noise 0.3 --keep-failures \
+        --root data/hammer-video
+
 The clean expert action is recorded while a noisy one (``--action-noise``) may be executed, so the
 data covers recoveries from small mistakes. Only successful episodes are kept unless
 ``--keep-failures`` is given. Images are stored as PNG frames (no video decoder needed). An
@@ -49,6 +56,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
     parser.add_argument("--repo-id", default=None)
     parser.add_argument("--videos", action="store_true", help="store frames as videos instead of images")
+    parser.add_argument(
+        "--cameras",
+        default="",
+        help="comma-separated cameras, each as observation.images.NAME (MetaWorld: corner2,gripperPOV; "
+        "Fetch: front,gripper_camera_rgb); default: the env's one camera as observation.image",
+    )
+    parser.add_argument(
+        "--action-free",
+        action="store_true",
+        help="video without action labels: each action stored as a placeholder marked missing "
+        "(missing_action_is_pad); mix it with labelled data by patchwam-mix",
+    )
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     try:
@@ -64,6 +83,8 @@ def main(argv: list[str] | None = None) -> None:
             max_steps=args.max_steps,
             repo_id=args.repo_id,
             use_videos=args.videos,
+            action_free=args.action_free,
+            cameras=args.cameras,
         )
     except (ValueError, FileExistsError, RuntimeError) as err:
         parser.exit(2, f"patchwam-record: error: {err}\n")

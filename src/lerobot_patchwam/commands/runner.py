@@ -57,10 +57,16 @@ def eval_command(
     output_dir: Path | str,
     env_type: str = "patchwam_metaworld",
     batch_size: int | None = None,
+    outcomes_path: Path | str | None = None,
+    cameras: str = "",
 ) -> list[str]:
     """The ``lerobot-eval`` command of a saved policy on one of the package's simulated tasks:
     ``n_episodes`` in batches of ``batch_size`` (default: all in one), seeds ``seed``, +1, ..., square
-    ``image_size`` frames, synchronous envs on the CPU."""
+    ``image_size`` frames, synchronous envs on the CPU; ``outcomes_path``: where the env writes each
+    episode's grasp and lift (``--env.outcomes_path``); ``cameras``: the env's cameras
+    (``--env.cameras``, default its one)."""
+    outcomes = [f"--env.outcomes_path={outcomes_path}"] if outcomes_path else []
+    outcomes += [f"--env.cameras={cameras}"] if cameras else []
     return [
         bin_path("lerobot-eval"),
         f"--policy.path={checkpoint}",
@@ -75,4 +81,5 @@ def eval_command(
         f"--seed={seed}",
         "--policy.device=cpu",
         f"--output_dir={output_dir}",
+        *outcomes,
     ]

@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from .atomic import atomic_folder
@@ -61,3 +62,15 @@ def write_episodes(dataset: LeRobotDataset, episodes: Iterable[list[dict]]) -> i
         dataset.save_episode()
         count += 1
     return count
+
+
+def stored_frame(item: dict, features: dict) -> dict:
+    """A dataset item (``dataset[i]``) as ``add_frame`` takes it, for the ``features`` given: images
+    back to (h, w, 3) uint8, exactly as they were stored."""
+    frame = {"task": item["task"]}
+    for key in features:
+        value = item[key]
+        if features[key]["dtype"] in ("image", "video"):
+            value = (value * 255).round().clamp(0, 255).to(torch.uint8).permute(1, 2, 0)
+        frame[key] = value.numpy() if isinstance(value, torch.Tensor) else value
+    return frame

@@ -43,6 +43,7 @@ from ..core.cameras import check_camera_layout, compose_cameras, resize_to_cells
 from ..core.flow import NoiseLevelWeight, add_noise, euler_solve, sample_sigma, token_mse
 from ..core.image_codecs import CHECKPOINT_COPY_HINT, PCAPatchCodec, build_image_codec
 from ..core.layout import SequenceLayout
+from ..core.missing_actions import missing_actions
 from ..core.precision import resolve_dtype
 from ..core.realtime import ChunkGuidance, leftover_actions
 from ..core.text_encoders import TextFeatureCache, build_text_encoder
@@ -223,6 +224,11 @@ class PatchWAMModel(nn.Module):
 
         ``future_is_pad`` (B,) marks windows whose future frame lies past the episode end (LeRobot
         repeats the last frame there): their future-frame term is dropped, as padded actions are.
+        A window whose actions are all padding is action-free video (its first action, the current
+        step's, is never padding otherwise; :mod:`lerobot_patchwam.core.missing_actions`): its action
+        tokens enter as pure noise (noise level 1), so the future frame is learned from the
+        observation alone and nothing from the placeholder actions (beyond the paper, which trains on
+        labelled data only). The logged ``loss_u`` averages over the windows that have actions.
         The tokens, the noise and the regression targets are float32 whatever the autocast (Eq. 8,
         10); only the network runs in the compute dtype. ``generator`` draws sigma and the noise
         (the policy passes one that differs between processes). Returns the loss and its terms as
@@ -233,6 +239,8 @@ class PatchWAMModel(nn.Module):
             u0 = self.encode_actions(actions.float()).float()
         x0 = self.future_target(x0.float(), x_ref.float())
         sigma_x, sigma_u = self.noise_levels(x0.shape[0], generator)
+        has_actions = ~action_is_pad.all(dim=1)
+        sigma_u = torch.where(has_actions, sigma_u, torch.ones_like(sigma_u))
         eps_x, eps_u = (torch.randn(t.shape, device=t.device, generator=generator) for t in (x0, u0))
         v_x, v_u = self.velocity(
             text_block,
@@ -253,14 +261,16 @@ class PatchWAMModel(nn.Module):
         ).mean()
         terms = {
             "loss_x": loss_x.sum() / has_future.sum().clamp(min=1),  # over real future frames
-            "loss_u": loss_u.mean(),
+            "loss_u": loss_u.sum() / has_actions.sum().clamp(min=1),  # over windows with actions
         }
         if c.interface == "learned_linear":  # (the config, not the codec's class: PEFT may wrap it)
             # The flow loss lives in token space and never reaches a learned decoder; the paper does
             # not say how its decoder is trained, so it regresses D(E(a)) onto a (zero at init).
             with full_precision(u0):
                 decoded = self.codec.decode(u0)
-            loss_recon = token_mse(decoded, actions, valid=~action_is_pad).mean()
+            loss_recon = token_mse(decoded, actions, valid=~action_is_pad).sum() / has_actions.sum().clamp(
+                min=1
+            )
             loss = loss + c.loss_weight_action * loss_recon
             terms["loss_recon"] = loss_recon
         return loss, terms
@@ -572,6 +582,9 @@ class PatchWAMPolicy(PreTrainedPolicy):
         pad = batch.get("action_is_pad")
         if pad is None:
             pad = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
+        missing = missing_actions(batch)  # action-free episodes: every action of the window is padding
+        if missing is not None:
+            pad = pad | missing.to(pad.device)[:, None]
         loss, terms = self.model.loss(
             text_block, mask, x_ref, x0, actions, pad, self._future_is_pad(batch), generator
         )

@@ -9,6 +9,9 @@ and a natural-language ``task_description``.
 ``--env.task_description_override="..."`` gives every episode that instruction instead of its task's
 own description (the scene and the success test stay the task's): the "wrong instruction"
 evaluation of a language-conditioned policy.
+
+``--env.outcomes_path=FILE`` appends one JSON line per episode with what ``lerobot-eval`` does not
+keep: whether the object was grasped and how far it was lifted (:mod:`lerobot_patchwam.sim.outcomes`).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from typing import Any
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig, _make_vec_env_cls
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_IMAGES, OBS_STATE
 
 
 @dataclass
@@ -30,6 +33,11 @@ class _PixelsAgentPosEnvConfig(EnvConfig):
     observation_width: int = 128
     cheap_render: bool = True  # no shadows, no multisampling, no reflections
     task_description_override: str = ""  # when set, the instruction every episode gets
+    outcomes_path: str = ""  # when set, each seeded episode's grasp and lift goes there (sim/outcomes.py)
+    # comma-separated cameras, each as `observation.images.<name>` (MetaWorld: "corner2,gripperPOV",
+    # the scene and a view from the gripper; Fetch: "front,gripper_camera_rgb"); "" gives the one
+    # default camera as `observation.image`
+    cameras: str = ""
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(4,))}
     )
@@ -38,9 +46,17 @@ class _PixelsAgentPosEnvConfig(EnvConfig):
     )
 
     def __post_init__(self):
-        self.features["pixels"] = PolicyFeature(
+        pixels = PolicyFeature(
             type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
         )
+        names = [c.strip() for c in self.cameras.split(",") if c.strip()]
+        if names:  # LeRobot's multi-camera envs: observation["pixels"][name] -> observation.images.<name>
+            self.features_map.pop("pixels", None)
+            for name in names:
+                self.features[f"pixels/{name}"] = pixels
+                self.features_map[f"pixels/{name}"] = f"{OBS_IMAGES}.{name}"
+        else:
+            self.features["pixels"] = pixels
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(4,))
 
     @property
@@ -51,6 +67,8 @@ class _PixelsAgentPosEnvConfig(EnvConfig):
             "cheap_render": self.cheap_render,
             "max_episode_steps": self.episode_length,
             "task_description_override": self.task_description_override,
+            "outcomes_path": self.outcomes_path,
+            "cameras": self.cameras,
         }
 
     def env_class(self):
@@ -76,6 +94,13 @@ class PatchWAMMetaworldEnvConfig(_PixelsAgentPosEnvConfig):
     task: str = "drawer-open-v3"
     fps: int = 80
     episode_length: int = 200
+    # the drawer or window tasks of MT10 start half open, so that opening and closing can both be
+    # done: the told-task check (sim/metaworld.py, HALFWAY)
+    start_halfway: bool = False
+
+    @property
+    def gym_kwargs(self) -> dict[str, Any]:
+        return super().gym_kwargs | {"start_halfway": self.start_halfway}
 
     def env_class(self):
         from .metaworld import CheapMetaworldEnv

@@ -4,7 +4,8 @@ The env renders one camera that frames the table, the object and the goal marker
 ``{"pixels": HxWx3 uint8, "agent_pos": [gripper x, y, z, finger opening]}``, 4-d actions in
 [-1, 1] (gripper displacement and finger command), ``is_success`` in ``info`` and a task
 description; episodes last 50 steps. ``expert_action()`` is a scripted expert that reads the
-gripper and object positions and the goal from the full observation.
+gripper and object positions and the goal from the full observation. ``outcomes_path`` appends each
+seeded episode's grasp (the block lifted) and lift to a file (:mod:`.outcomes`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .rendering import make_cheap, prepare_offscreen_rendering, require_simulator
+from .outcomes import LIFT_M, EpisodeOutcomes
+from .rendering import NamedCameras, make_cheap, parse_cameras, prepare_offscreen_rendering, require_simulator
 
 FETCH_IDS = {
     "FetchReach": "FetchReach-v4",
@@ -29,6 +31,8 @@ DESCRIPTIONS = {
 }
 # A camera in front of the robot, looking down at the table (the object's and goal's range).
 CAMERA = {"distance": 1.1, "azimuth": 180.0, "elevation": -45.0, "lookat": np.array([1.3, 0.75, 0.45])}
+# "front" (the camera above, the env's default view) and the cameras of Fetch's robot model.
+CAMERAS = ("front", "gripper_camera_rgb", "head_camera_rgb", "external_camera_0")
 
 
 def check_task(task: str) -> str:
@@ -48,6 +52,8 @@ class FetchEnv(gym.Env):
         cheap_render: bool = True,
         max_episode_steps: int = 50,
         task_description_override: str = "",
+        outcomes_path: str = "",
+        cameras: str = "",
         **_: Any,
     ):
         require_simulator("gymnasium_robotics", "The Fetch env")
@@ -68,9 +74,12 @@ class FetchEnv(gym.Env):
         if cheap_render:
             make_cheap(self._env.unwrapped.model)
         self._max_episode_steps = max_episode_steps
+        self.cameras = parse_cameras(cameras, CAMERAS, "Fetch")
+        self._extra = NamedCameras(observation_height, observation_width)  # besides "front"
+        box = spaces.Box(0, 255, (observation_height, observation_width, 3), np.uint8)
         self.observation_space = spaces.Dict(
             {
-                "pixels": spaces.Box(0, 255, (observation_height, observation_width, 3), np.uint8),
+                "pixels": spaces.Dict(dict.fromkeys(self.cameras, box)) if self.cameras else box,
                 "agent_pos": spaces.Box(-10.0, 10.0, (4,), np.float64),
             }
         )
@@ -78,28 +87,50 @@ class FetchEnv(gym.Env):
         self._raw = None
         self._frame = None  # the last observation's image, which render() returns
         self._phase = 0
+        self._outcomes = EpisodeOutcomes(outcomes_path, self.task)
+
+    def _object(self) -> np.ndarray | None:
+        """The block's position (Reach has none)."""
+        return None if self.task == "FetchReach" else self._raw["observation"][3:6]
 
     def _format(self, raw: dict) -> dict:
         self._raw = raw
+        self._outcomes.observe(self._object())
         o = raw["observation"]
         fingers = o[3:5] if self.task == "FetchReach" else o[9:11]  # Reach has no object entries
-        self._frame = self._env.render().copy()
-        return {"pixels": self._frame.copy(), "agent_pos": np.concatenate([o[:3], [fingers.sum()]])}
+        agent_pos = np.concatenate([o[:3], [fingers.sum()]])
+        front = self._env.render().copy()
+        if not self.cameras:
+            self._frame = front
+            return {"pixels": front.copy(), "agent_pos": agent_pos}
+        env = self._env.unwrapped
+        pixels = {
+            name: front if name == "front" else self._extra.render(env.model, env.data, name)
+            for name in self.cameras
+        }
+        self._frame = pixels[self.cameras[0]]
+        return {"pixels": pixels, "agent_pos": agent_pos}
 
     def reset(self, seed: int | None = None, **kwargs):
         super().reset(seed=seed)
+        self._outcomes.finish()
         raw, _ = self._env.reset(seed=seed)
         self._phase = 0
-        return self._format(raw), {"is_success": False}
+        observation = self._format(raw)
+        self._outcomes.start(seed, self._object())
+        return observation, {"is_success": False}
 
     def step(self, action: np.ndarray):
         raw, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float32))
         success = bool(info.get("is_success", 0.0))
         info = {"is_success": success, "task": self.task}
         obs = self._format(raw)
+        start, block = self._outcomes.start_height, self._object()
+        self._outcomes.step(success, start is not None and block is not None and block[2] - start >= LIFT_M)
         terminated = terminated or success
         if terminated or truncated:
             info["final_info"] = {"task": self.task, "is_success": success}
+            self._outcomes.finish()
         return obs, float(reward), terminated, truncated, info
 
     def render(self) -> np.ndarray:
@@ -109,6 +140,8 @@ class FetchEnv(gym.Env):
         return self._frame.copy() if self._frame is not None else self._env.render()
 
     def close(self) -> None:
+        self._outcomes.finish()
+        self._extra.close()
         self._env.close()
 
     # ---- scripted experts --------------------------------------------------------------------

@@ -13,14 +13,49 @@ from __future__ import annotations
 
 import functools
 
-from .rendering import make_cheap, prepare_offscreen_rendering, require_simulator
+from .outcomes import EpisodeOutcomes
+from .rendering import NamedCameras, make_cheap, parse_cameras, prepare_offscreen_rendering, require_simulator
 
 require_simulator("metaworld", "The MetaWorld env")
 prepare_offscreen_rendering()  # before MuJoCo is imported
 
 import metaworld  # noqa: E402
 import numpy as np  # noqa: E402
+from gymnasium import spaces  # noqa: E402
 from lerobot.envs.metaworld import TASK_POLICY_MAPPING, MetaworldEnv  # noqa: E402
+
+# MetaWorld's cameras (its robot model, ``xyz_base.xml``): the scene views and two on the gripper.
+CAMERAS = ("corner", "corner2", "corner3", "topview", "behindGripper", "gripperPOV")
+
+
+# Scenes in which two MT10 tasks that share an object can both be done: the drawer half open (open
+# pulls it out to 0.2, close pushes it in from 0.15) or the window half open (0 to 0.2 and back).
+# Told either task's instruction there, a policy that follows its instruction does the told task.
+HALFWAY = {
+    "drawer-open-v3": ("drawer", -0.1),
+    "drawer-close-v3": ("drawer", -0.1),
+    "window-open-v3": ("window_slide", 0.1),
+    "window-close-v3": ("window_slide", 0.1),
+}
+
+
+def _start_halfway(env, task: str) -> np.ndarray:
+    """Move the task's drawer or window to ``HALFWAY`` after MetaWorld's reset; the new observation
+    (its previous-frame half as MetaWorld's reset writes it)."""
+    import mujoco
+
+    joint, position = HALFWAY[task]
+    if joint == "drawer":
+        qpos, qvel = env.data.qpos.flat.copy(), env.data.qvel.flat.copy()
+        qpos[9] = position  # the drawer's slide, as MetaWorld's drawer tasks set it
+        env.set_state(qpos, qvel)
+    else:
+        env.data.joint(joint).qpos = position
+        mujoco.mj_forward(env.model, env.data)
+    obs = env._get_obs()
+    env._prev_obs = obs[:18].copy()
+    obs[18:36] = env._prev_obs
+    return obs
 
 
 def metaworld_tasks() -> list[str]:
@@ -49,6 +84,9 @@ class CheapMetaworldEnv(MetaworldEnv):
 
     The instruction is LeRobot's description of the task unless ``task_description_override``
     gives another. Also exposes ``expert_action()``, the task's scripted MetaWorld expert on the current full state.
+    ``outcomes_path`` appends each seeded episode's grasp and lift to a file (:mod:`.outcomes`);
+    ``cameras`` renders several cameras (``observation["pixels"]`` then maps each name to its
+    image); ``start_halfway`` starts the drawer or window tasks with it half open (``HALFWAY``).
     """
 
     def __init__(
@@ -61,6 +99,9 @@ class CheapMetaworldEnv(MetaworldEnv):
         obs_type: str = "pixels_agent_pos",
         render_mode: str = "rgb_array",
         task_description_override: str = "",
+        outcomes_path: str = "",
+        cameras: str = "",
+        start_halfway: bool = False,
         **_,
     ):
         super().__init__(
@@ -76,6 +117,24 @@ class CheapMetaworldEnv(MetaworldEnv):
         self._frame = None  # the last observation's image, which render() returns
         if task_description_override:  # the scene stays the task's; the instruction changes
             self.task_description = task_description_override
+        self._outcomes = EpisodeOutcomes(outcomes_path, self.task)
+        self._stepping = False
+        if start_halfway and self.task not in HALFWAY:
+            raise ValueError(
+                f"`start_halfway` starts a drawer or window half open; {self.task} has neither. "
+                f"It applies to {', '.join(HALFWAY)}."
+            )
+        self.start_halfway = start_halfway
+        self.cameras = parse_cameras(cameras, CAMERAS, "MetaWorld")
+        self._extra = NamedCameras(observation_height, observation_width)  # besides corner2
+        if self.cameras:
+            box = spaces.Box(0, 255, (observation_height, observation_width, 3), np.uint8)
+            self.observation_space = spaces.Dict(
+                {
+                    "pixels": spaces.Dict(dict.fromkeys(self.cameras, box)),
+                    "agent_pos": self.observation_space["agent_pos"],
+                }
+            )
 
     def _ensure_env(self) -> None:
         if self._env is not None:
@@ -99,9 +158,50 @@ class CheapMetaworldEnv(MetaworldEnv):
 
     def _format_raw_obs(self, raw_obs: np.ndarray):
         self._raw_obs = raw_obs
+        self._outcomes.observe(raw_obs[4:7])  # the task's first object
         obs = super()._format_raw_obs(raw_obs)
-        self._frame = obs["pixels"]  # LeRobot's render() draws this same image again
+        if self.cameras:  # LeRobot's corner2 image, the others rendered beside it
+            obs["pixels"] = {
+                name: obs["pixels"]
+                if name == "corner2"
+                else self._extra.render(self._env.model, self._env.data, name)
+                for name in self.cameras
+            }
+            self._frame = obs["pixels"][self.cameras[0]]
+        else:
+            self._frame = obs["pixels"]  # LeRobot's render() draws this same image again
         return obs
+
+    def reset(self, seed: int | None = None, **kwargs):
+        if self._stepping:  # LeRobot's step resets the env after a success; that episode ends in step()
+            self._outcomes.pause()
+            return self._reset(seed, **kwargs)
+        self._outcomes.finish()
+        observation, info = self._reset(seed, **kwargs)
+        self._outcomes.start(seed, self._raw_obs[4:7])
+        return observation, info
+
+    def _reset(self, seed: int | None, **kwargs):
+        observation, info = super().reset(seed=seed, **kwargs)
+        if self.start_halfway:
+            observation = self._format_raw_obs(_start_halfway(self._env, self.task))
+        return observation, info
+
+    def step(self, action: np.ndarray):
+        self._stepping = True
+        try:
+            observation, reward, terminated, truncated, info = super().step(action)
+        finally:
+            self._stepping = False
+        self._outcomes.step(info["is_success"], info.get("grasp_success", 0.0) > 0)
+        if terminated:
+            self._outcomes.finish()
+        return observation, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        self._outcomes.finish()
+        self._extra.close()
+        super().close()
 
     def render(self) -> np.ndarray:
         """The frame of the last observation: LeRobot's ``render()`` and observation draw the same

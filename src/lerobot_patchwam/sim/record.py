@@ -19,23 +19,40 @@ from pathlib import Path
 
 import numpy as np
 from datasets.utils.logging import disable_progress_bar
-from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_IMAGE, OBS_IMAGES, OBS_STATE
 from tqdm import tqdm
 
+from ..data.action_free import MISSING_ACTION, MISSING_ACTION_FEATURE, action_free_frame
 from ..data.writing import atomic_dataset
 from .tasks import make_expert_env, resolve_tasks, task_spec
 
 
-def dataset_features(image_size: int, state_dim: int, action_dim: int, use_videos: bool) -> dict:
-    return {
-        OBS_IMAGE: {
-            "dtype": "video" if use_videos else "image",
-            "shape": (image_size, image_size, 3),
-            "names": ["height", "width", "channels"],
-        },
+def camera_keys(cameras: Sequence[str] = ()) -> list[str]:
+    """The dataset keys of a recording's cameras: LeRobot's ``observation.image`` for the env's one
+    default camera, ``observation.images.<name>`` for each named one."""
+    return [f"{OBS_IMAGES}.{c}" for c in cameras] if cameras else [OBS_IMAGE]
+
+
+def dataset_features(
+    image_size: int,
+    state_dim: int,
+    action_dim: int,
+    use_videos: bool,
+    action_free: bool = False,
+    cameras: Sequence[str] = (),
+) -> dict:
+    """LeRobot's features of a recording; ``action_free`` adds the missing-action flag."""
+    image = {
+        "dtype": "video" if use_videos else "image",
+        "shape": (image_size, image_size, 3),
+        "names": ["height", "width", "channels"],
+    }
+    features = {
+        **{key: dict(image) for key in camera_keys(cameras)},
         OBS_STATE: {"dtype": "float32", "shape": (state_dim,), "names": None},
         ACTION: {"dtype": "float32", "shape": (action_dim,), "names": None},
     }
+    return features | ({MISSING_ACTION: MISSING_ACTION_FEATURE} if action_free else {})
 
 
 def rollout(env, seed: int, max_steps: int, action_noise: float, rng: np.random.Generator):
@@ -44,9 +61,15 @@ def rollout(env, seed: int, max_steps: int, action_noise: float, rng: np.random.
     frames, success = [], False
     for _ in range(max_steps):
         action = env.expert_action()
+        pixels = obs["pixels"]
+        images = (
+            {f"{OBS_IMAGES}.{k}": v for k, v in pixels.items()}
+            if isinstance(pixels, dict)
+            else {OBS_IMAGE: pixels}
+        )
         frames.append(
             {
-                OBS_IMAGE: obs["pixels"],
+                **images,
                 OBS_STATE: np.asarray(obs["agent_pos"], dtype=np.float32),
                 ACTION: action,
                 "task": env.task_description,
@@ -76,6 +99,8 @@ def record(
     use_videos: bool = False,
     max_attempts_factor: int = 3,
     progress: bool = True,
+    action_free: bool = False,
+    cameras: str = "",
 ) -> dict:
     """Record ``episodes`` expert episodes of each task of ``task`` into one new dataset at ``root``.
 
@@ -84,6 +109,14 @@ def record(
     the seeds ``seed``, ``seed + 1``, ... Returns a summary: episodes kept, attempts, frames, the
     expert's success rate, and per task (``tasks``) the same counts, the description and
     ``longest_success``, the frames of the longest successful episode kept (``None`` if none).
+
+    ``cameras`` (comma-separated, e.g. ``corner2,gripperPOV``) records each named camera as
+    ``observation.images.<name>``, as the env type renders them with ``--env.cameras``; by default
+    the env's one camera as ``observation.image``.
+
+    ``action_free`` records video without action labels: each frame's action is the placeholder
+    and marked missing (:mod:`lerobot_patchwam.data.action_free`); the expert, its noise and the
+    success filter are as for a labelled recording.
     """
     if episodes < 1:
         raise ValueError(f"`episodes` must be at least 1, got {episodes}.")
@@ -102,11 +135,12 @@ def record(
         )
     disable_progress_bar()  # one bar per episode from `datasets` would drown ours
     rng = np.random.default_rng(seed)
-    features = dataset_features(image_size, spec.state_dim, spec.action_dim, use_videos)
+    names = [c.strip() for c in cameras.split(",") if c.strip()]
+    features = dataset_features(image_size, spec.state_dim, spec.action_dim, use_videos, action_free, names)
 
     def record_task(ds, task: str, max_steps: int | None = max_steps) -> dict:
         """Record ``episodes`` episodes of one task into ``ds``; its summary."""
-        env, spec = make_expert_env(task, image_size)
+        env, spec = make_expert_env(task, image_size, cameras=cameras)
         max_steps = max_steps or spec.max_steps
         kept = attempts = frames = successes = 0
         longest = None
@@ -124,7 +158,7 @@ def record(
                 successes += ok
                 if ok or not successful_only:
                     for frame in ep_frames:
-                        ds.add_frame(frame)
+                        ds.add_frame(action_free_frame(frame, (spec.action_dim,)) if action_free else frame)
                     ds.save_episode()
                     kept += 1
                     frames += len(ep_frames)
@@ -165,6 +199,7 @@ def record(
         "frames": sum(s["frames"] for s in per_task.values()),
         "expert_success_rate": sum(s["successes"] for s in per_task.values()) / attempts,
         "tasks": per_task,
+        "action_free": action_free,
         "root": str(root),
     }
 

@@ -34,3 +34,38 @@ def make_cheap(model) -> None:
     model.light_castshadow[:] = 0
     model.vis.quality.offsamples = 0
     model.mat_reflectance[:] = 0
+
+
+class NamedCameras:
+    """The named cameras of a MuJoCo model rendered at one size, as MuJoCo renders them (the same
+    orientation as gymnasium's renderer gives); one ``mujoco.Renderer`` per camera, made at its
+    first frame."""
+
+    def __init__(self, height: int, width: int):
+        self.height, self.width = height, width
+        self._renderers: dict = {}
+
+    def render(self, model, data, name: str):
+        import mujoco
+
+        renderer = self._renderers.get(name)
+        if renderer is None:
+            renderer = self._renderers[name] = mujoco.Renderer(model, self.height, self.width)
+        renderer.update_scene(data, camera=name)
+        return renderer.render().copy()
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+
+def parse_cameras(cameras: str, known: tuple[str, ...], simulator: str) -> tuple[str, ...]:
+    """``"corner2,gripperPOV"`` -> the camera names, each checked against ``known``; ``""`` -> ``()``
+    (the env's one default camera)."""
+    names = tuple(c.strip() for c in cameras.split(",") if c.strip())
+    unknown = [c for c in names if c not in known]
+    if unknown or len(set(names)) != len(names):
+        problem = f"unknown {', '.join(unknown)}" if unknown else "a camera named twice"
+        raise ValueError(f"`cameras` {cameras!r}: {problem}. {simulator}'s cameras: {', '.join(known)}.")
+    return names

@@ -10,8 +10,10 @@ from pathlib import Path
 
 import torch
 from lerobot.policies.factory import make_pre_post_processors
-from lerobot.utils.constants import OBS_IMAGE, OBS_STATE
+from lerobot.utils.constants import OBS_STATE
+from torch import Tensor
 
+from ..core.cameras import compose_cameras, resolve_row_heights
 from ..data.reading import open_dataset
 from ..patchwam.modeling_patchwam import PatchWAMPolicy
 from .metrics import psnr, ssim
@@ -33,50 +35,82 @@ def future_frame_metrics(
     policy does; ``mean_path`` starts it from zero noise (the centre of the noise distribution),
     which follows the deterministic flow to a less noisy, more averaged frame. Actions start from
     noise in both.
+
+    With one camera the prediction is resized to the camera's own size and scored there. With
+    several, the real frames are composed as the policy composes them and scored in that image,
+    and each camera's cell on its own besides (``views``: camera -> the same scores).
     """
     policy = PatchWAMPolicy.from_pretrained(checkpoint)
     if num_inference_steps:  # more solver steps for the preview than for control, if asked
         policy.config.num_inference_steps = num_inference_steps
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     ds = open_dataset(heldout_root, "local/heldout", policy.config)
-    H = policy.config.chunk_size
+    c = policy.config
+    cameras, H = list(c.camera_keys), c.chunk_size
+    first = cameras[0]
     # windows whose future frame lies inside the episode
-    idx = [i for i in range(0, len(ds), stride) if not bool(ds[i][f"{OBS_IMAGE}_is_pad"][1])]
+    idx = [i for i in range(0, len(ds), stride) if not bool(ds[i][f"{first}_is_pad"][1])]
     g = torch.Generator().manual_seed(seed)
-    scores = {name: ([], []) for name in ("sampled", "mean_path", "copy")}
+    names = ("sampled", "mean_path", "copy")
+    views = {"": None} if len(cameras) == 1 else {"": None, **dict.fromkeys(cameras)}
+    scores = {(view, name): ([], []) for view in views for name in names}
     preview = []
     for start in range(0, len(idx), 16):
         items = [ds[i] for i in idx[start : start + 16]]
-        images = torch.stack([it[OBS_IMAGE] for it in items])
-        current, future = images[:, 0], images[:, 1]
+        images = {k: torch.stack([it[k] for it in items]) for k in cameras}
+        current = {k: v[:, 0] for k, v in images.items()}
         obs = pre(
             {
                 OBS_STATE: torch.stack([it[OBS_STATE][0] for it in items]),
-                OBS_IMAGE: current,
+                **current,
                 "task": [it["task"] for it in items],
             }
         )
         B, n, D = len(items), policy.layout.num_frame_tokens, policy.image_codec.token_dim
         noise = torch.randn(B, n + H, D, generator=g)
-        guesses = {"copy": current}
+        if len(cameras) == 1:
+            now, future = current[first], images[first][:, 1]
+        else:
+            layout = (c.resolved_camera_layout, c.image_size, c.camera_row_heights)
+            now = compose_cameras(current, *layout)
+            future = compose_cameras({k: v[:, 1] for k, v in images.items()}, *layout)
+        guesses = {"copy": now}
         for name, scale in (("sampled", 1.0), ("mean_path", 0.0)):
             policy.reset()
             policy.predict_action_chunk(obs, noise=torch.cat([scale * noise[:, :n], noise[:, n:]], dim=1))
             guesses[name] = torch.nn.functional.interpolate(
                 policy.decode_future(), size=future.shape[-2:], mode="bilinear", antialias=True
             )
-        for name, guess in guesses.items():
-            scores[name][0].append(psnr(guess, future))
-            scores[name][1].append(ssim(guess, future))
+        for view in views:
+            real = future if not view else _cell(future, view, c)
+            for name, guess in guesses.items():
+                guess = guess if not view else _cell(guess, view, c)
+                scores[(view, name)][0].append(psnr(guess, real))
+                scores[(view, name)][1].append(ssim(guess, real))
         if len(preview) < preview_count:
-            preview.extend(zip(current, guesses["sampled"], guesses["mean_path"], future, strict=True))
+            preview.extend(zip(now, guesses["sampled"], guesses["mean_path"], future, strict=True))
     result = {"windows": len(idx), "horizon": H}
-    for name, (p, s) in scores.items():
-        result[f"{name}_psnr"] = torch.cat(p).mean().item()
-        result[f"{name}_ssim"] = torch.cat(s).mean().item()
+    for (view, name), (p, s) in scores.items():
+        target = result if not view else result.setdefault("views", {}).setdefault(view, {})
+        target[f"{name}_psnr"] = torch.cat(p).mean().item()
+        target[f"{name}_ssim"] = torch.cat(s).mean().item()
     if preview_path is not None:
         save_preview(preview[:preview_count], preview_path, H)
     return result
+
+
+def _cell(image: Tensor, camera: str, config) -> Tensor:
+    """One camera's cell of a composed image (B, 3, H, W)."""
+    layout, (_, width) = config.resolved_camera_layout, config.image_size
+    heights = resolve_row_heights(layout, config.image_size, config.camera_row_heights)
+    top = 0
+    for row, h in zip(layout, heights, strict=True):
+        if camera in row:
+            w = width // len(row)
+            left = row.index(camera) * w
+            return image[..., top : top + h, left : left + w]
+        top += h
+    raise KeyError(camera)
 
 
 def save_preview(triples, path: Path, H: int) -> None:
