@@ -24,7 +24,11 @@ those seeds: PatchWAM's evaluation costs several times ACT's).
 ``--multitask`` records all of MT10 into one dataset, trains one PatchWAM per seed and one ACT on
 it, evaluates each on every MT10 task, and evaluates PatchWAM a second time with every episode given
 the next MT10 task's instruction (``--env.task_description_override``): how much success depends on
-the instruction. ACT takes no instruction, so it has no such row.
+the instruction. ACT takes no instruction, so it has no such row. The told-task check: the drawer
+and window tasks are evaluated again from a scene with the drawer or window half open
+(``--env.start_halfway``), where opening and closing can both be done, told their own instruction
+(both models) and their partner's (``PARTNER``; PatchWAM): a policy that follows its instruction
+does the told task there, one that ignores it does the same thing either way.
 
 It writes ``results.json`` and ``results.md``: success with 95% Wilson intervals per run and pooled
 over tasks and seeds; PatchWAM minus each peer per task and pooled, with a 95% interval from a
@@ -64,11 +68,28 @@ from .harness.comparison_report import (
     write_results,
 )
 from .harness.evaluation import episode_results, eval_dir, evaluated
-from .harness.peers import MODELS, TASKS, description, difficulty, env_type, parse_flags, tuned_flags
+from .harness.peers import (
+    MODELS,
+    TASKS,
+    description,
+    difficulty,
+    env_type,
+    parse_flags,
+    patchwam_frame,
+    tuned_flags,
+)
 from .harness.stats import wilson_interval
 from .harness.training import train
 
 TABLE_SEED = 7000  # the evaluation seeds of the comparison's table: 7000-7019, used by no tuning
+# MT10's tasks that share an object: in a scene with it half open (``--env.start_halfway``) either can
+# be done, so a policy told its partner's instruction there shows whether it does the told task.
+PARTNER = {
+    "drawer-open-v3": "drawer-close-v3",
+    "drawer-close-v3": "drawer-open-v3",
+    "window-open-v3": "window-close-v3",
+    "window-close-v3": "window-open-v3",
+}
 
 
 def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> list[dict]:
@@ -82,11 +103,17 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
             env_type=env_type(task),
             image_size=args.image_size,
             episode_length=evaluation_episode_length(longest[description(task)]),
+            cameras=args.cameras,
         )
         conditions = {"own": ()}
         if wrong and model == "PatchWAM":
             other = eval_tasks[(i + 1) % len(eval_tasks)]
             conditions["wrong"] = (f"--env.task_description_override={description(other)}",)
+        if wrong and task in PARTNER and PARTNER[task] in eval_tasks:  # the told-task check
+            conditions["halfway, own"] = ("--env.start_halfway=true",)
+            if model == "PatchWAM":
+                told = f"--env.task_description_override={description(PARTNER[task])}"
+                conditions["halfway, partner's"] = ("--env.start_halfway=true", told)
         for instruction, extra in conditions.items():
             curve = []
             for k, c in enumerate(training["checkpoints"]):
@@ -145,6 +172,12 @@ def main(argv: list[str] | None = None):
         "--token-dim", type=int, default=48, help="PatchWAM's PCA frame codec: components kept per patch"
     )
     p.add_argument("--action-noise", type=float, default=0.1)
+    p.add_argument(
+        "--cameras",
+        default="",
+        help="cameras recorded and evaluated (e.g. corner2,gripperPOV: the scene and a wrist view; "
+        "PatchWAM composes them as the paper does); default: the env's one camera",
+    )
     p.add_argument("--budget-minutes", type=float, default=17.0, help="wall clock per training")
     p.add_argument("--eval-every-minutes", type=float, default=None, help="learning-curve spacing")
     p.add_argument("--batch-size", type=int, default=8)
@@ -236,9 +269,17 @@ def main(argv: list[str] | None = None):
     for name, tasks in groups:
         data, codec = out / "data" / name, out / "codec" / name
         if not data.exists():
-            record(tasks, data, args.episodes, args.image_size, action_noise=args.action_noise)
+            record(
+                tasks,
+                data,
+                args.episodes,
+                args.image_size,
+                action_noise=args.action_noise,
+                cameras=args.cameras,
+            )
         if not codec.exists():
-            fit_codec(data, codec, patch_size=args.patch_size, token_dim=args.token_dim)
+            size, rows = patchwam_frame(args.image_size, args.cameras)
+            fit_codec(data, codec, args.patch_size, args.token_dim, image_size=size, row_heights=rows)
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else args.peer_seeds or args.seeds:
                 run_dir = run_dir_of(out, name, model, seed)

@@ -39,7 +39,9 @@ PROTOCOL = (
     "batch_size",
     "eval_episodes",
     "eval_seed",
+    "cameras",
 )
+PROTOCOL_DEFAULTS = {"cameras": ""}  # what a results.json made before the setting existed ran
 
 
 def run_dir_of(out: Path, group: str, model: str, seed: int) -> Path:
@@ -55,9 +57,9 @@ def same_protocol(results: Path, args, flag: str) -> dict:
     except (OSError, ValueError, KeyError) as e:
         raise SystemExit(f"{flag} {results}: not a results.json of this benchmark ({e}).") from None
     differ = [
-        f"{k} {theirs.get(k)} there, {getattr(args, k)} here"
+        f"{k} {theirs.get(k, PROTOCOL_DEFAULTS.get(k))} there, {getattr(args, k, PROTOCOL_DEFAULTS.get(k))} here"
         for k in PROTOCOL
-        if theirs.get(k) != getattr(args, k)
+        if theirs.get(k, PROTOCOL_DEFAULTS.get(k)) != getattr(args, k, PROTOCOL_DEFAULTS.get(k))
     ]
     if differ:
         raise SystemExit(
@@ -265,6 +267,7 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
             f"| {name} | {pct(m)} | {m['episodes']} | {m['mean_updates']:.0f} | {m['parameters']:,} |"
         )
     lines += difference_lines(diffs)
+    lines += grasp_lines(rows)
     lines += [
         "",
         f"The zero action on the same {args.eval_episodes} seeds and episode lengths (what a task gives for nothing):",
@@ -301,6 +304,7 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
                     f"| {r['task']} | {r['seed']} | {pct(r)} | {pct(w)} | "
                     f"{100 * (w['success'] - r['success']):+.0f} |"
                 )
+        lines += told_task_lines(rows)
         single = single_task_rows(args.single_task_output, rows, args.eval_episodes)
         if single:
             lines += [
@@ -317,6 +321,64 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
     (out / "results.md").write_text("\n".join(lines) + "\n")
     if any(len(r["curve"]) > 1 for r in rows):
         plot(out / "learning_curves.png", rows)
+
+
+def told_task_lines(rows: list[dict]) -> list[str]:
+    """The told-task check: each drawer or window task from its half-open scene, told its own
+    instruction and its partner's. A policy that does the told task succeeds when told its own and
+    not when told the partner's."""
+    halfway = [r for r in rows if r["instruction"].startswith("halfway")]
+    if not halfway:
+        return []
+    lines = [
+        "",
+        "Told-task check (the drawer or window half open, so that opening and closing can both be done; "
+        "success on the row's task):",
+        "",
+        "| task | model | seed | told its own | told its partner's | change (points) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in halfway:
+        if r["instruction"] != "halfway, own":
+            continue
+        told = next(
+            (
+                x
+                for x in halfway
+                if x["instruction"] == "halfway, partner's"
+                and (x["task"], x["model"], x["seed"]) == (r["task"], r["model"], r["seed"])
+            ),
+            None,
+        )
+        partner = f"{pct(told)} | {100 * (told['success'] - r['success']):+.0f}" if told else "- | -"
+        lines.append(f"| {r['task']} | {r['model']} | {r['seed']} | {pct(r)} | {partner} |")
+    return lines
+
+
+def grasp_lines(rows: list[dict]) -> list[str]:
+    """Per run, how often the object was grasped and lifted (the env's outcomes, where recorded):
+    whether a policy that fails grasps and misplaces or never grasps."""
+    recorded = [r for r in rows if any("grasped" in e for e in r.get("per_episode", []))]
+    if not recorded:
+        return []
+    lines = [
+        "",
+        "Grasps (MetaWorld's `grasp_success` at some step; lifted: the object 3 cm or more above its start):",
+        "",
+        "| task | model | seed | success | grasped | lifted | grasped, not succeeded |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in recorded:
+        eps = [e for e in r["per_episode"] if "grasped" in e]
+        n = len(eps)
+        grasped = sum(bool(e["grasped"]) for e in eps)
+        lifted = sum(bool(e["lifted"]) for e in eps if e["lifted"] is not None)
+        missed = sum(bool(e["grasped"]) and not e["success"] for e in eps)
+        lines.append(
+            f"| {r['task']} | {r['model']} | {r['seed']} | {sum(e['success'] for e in eps)}/{n} | "
+            f"{grasped}/{n} | {lifted}/{n} | {missed}/{n} |"
+        )
+    return lines
 
 
 def plot(path: Path, rows: list[dict]) -> None:

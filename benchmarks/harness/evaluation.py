@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import statistics
 import time
@@ -13,8 +14,10 @@ from pathlib import Path
 from lerobot_patchwam.commands.runner import eval_command
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.sim.baselines import zero_action_success
+from lerobot_patchwam.sim.outcomes import read_outcomes
 
 EVAL_BLOCK = 10  # episodes per lerobot-eval call; block k runs seeds 1000 + 10k onwards
+OUTCOMES = "outcomes.jsonl"  # each episode's grasp and lift, written by the env (sim/outcomes.py)
 
 
 def evaluate(
@@ -44,6 +47,8 @@ def evaluate(
                         first_seed + start,
                         block,
                         env_type=getattr(args, "env_type", "patchwam_metaworld"),
+                        outcomes_path=block / OUTCOMES,
+                        cameras=getattr(args, "cameras", ""),
                     ),
                     *extra,
                 ],
@@ -55,7 +60,8 @@ def evaluate(
 
 def eval_dir(run_dir: Path, task: str, instruction: str, updates: int) -> Path:
     """Where a checkpoint's evaluation on one task under one instruction condition is kept."""
-    return run_dir / f"eval_{task}_{instruction}_{updates}"
+    condition = re.sub(r"[^\w-]+", "_", instruction)  # "halfway, partner's" -> "halfway_partner_s"
+    return run_dir / f"eval_{task}_{condition}_{updates}"
 
 
 def block_infos(eval_dir: Path, episodes: int) -> list[dict] | None:
@@ -100,6 +106,11 @@ def evaluated(
     t = time.perf_counter()
     rate = evaluate(ckpt, out, env, episodes, extra, first_seed=args.eval_seed)
     s = {"success": rate, "episodes": episodes, "eval_s": time.perf_counter() - t}
+    recorded = [e for e in episode_results(out, episodes, args.eval_seed) if "grasped" in e]
+    if recorded:  # how often the object was grasped and lifted (the env's outcomes)
+        s["grasped"] = statistics.fmean(bool(e["grasped"]) for e in recorded)
+        lifts = [bool(e["lifted"]) for e in recorded if e["lifted"] is not None]
+        s["lifted"] = statistics.fmean(lifts) if lifts else None
     summary.write_text(json.dumps(s))
     return s
 
@@ -117,7 +128,9 @@ def zero_action(out: Path, task: str, episode_length: int, args) -> float:
 
 def episode_results(eval_dir: Path, episodes: int, first_seed: int) -> list[dict]:
     """Each of the first ``episodes`` episodes of an evaluation: its seed, success, highest and summed
-    reward, from the blocks' ``eval_info.json`` (episode ``k`` ran on seed ``first_seed + k``)."""
+    reward, from the blocks' ``eval_info.json`` (episode ``k`` ran on seed ``first_seed + k``), and
+    where the env wrote them (``OUTCOMES``), whether it grasped the object and how far it lifted it
+    (``grasped``, ``max_lift``, ``lifted``)."""
     infos = block_infos(eval_dir, episodes)
     if infos is None:
         raise FileNotFoundError(f"{eval_dir} lacks a block of its first {episodes} episodes.")
@@ -127,4 +140,12 @@ def episode_results(eval_dir: Path, episodes: int, first_seed: int) -> list[dict
         for t in metrics
         for s, m, r in zip(t["successes"], t["max_rewards"], t["sum_rewards"], strict=True)
     ]
-    return [{"seed": first_seed + k, **row} for k, row in enumerate(rows[:episodes])]
+    outcomes = {}
+    for k in range(math.ceil(episodes / EVAL_BLOCK)):
+        outcomes |= read_outcomes(eval_dir / f"block{k}" / OUTCOMES)
+    out = []
+    for k, row in enumerate(rows[:episodes]):
+        seed = first_seed + k
+        grasp = {f: outcomes[seed][f] for f in ("grasped", "max_lift", "lifted")} if seed in outcomes else {}
+        out.append({"seed": seed, **row, **grasp})
+    return out

@@ -132,15 +132,34 @@ def tuned_flags(sweep_json: Path, budget_minutes: float) -> dict[str, dict[str, 
     return out
 
 
-def train_command(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -> list[str]:
-    """``lerobot-train`` flags of one model (a dict, so that ``--peer-flags`` replaces a default)."""
+def patchwam_frame(image_size: int, cameras: str = "") -> tuple[list[int], list[int] | None]:
+    """PatchWAM's composed image for the recorded cameras (``--cameras``): the square frame, or
+    with several cameras the paper's layout, the first at full size over the others side by side at
+    half height (64: a 64 x 64 scene over a 32 x 64 wrist view); (``image_size``, row heights)."""
+    if len([c for c in cameras.split(",") if c.strip()]) <= 1:
+        return [image_size, image_size], None
+    return [image_size + image_size // 2, image_size], [image_size, image_size // 2]
+
+
+def train_command(
+    model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, args, pretrained: Path | None = None
+) -> list[str]:
+    """``lerobot-train`` flags of one model (a dict, so that ``--peer-flags`` replaces a default).
+
+    ``pretrained``: fine-tune that checkpoint (``--policy.path``), its policy fields and PatchWAM's
+    codec kept; ``codec`` is then unused."""
     flags: dict[str, str] = {}
-    if model == "PatchWAM":
+    policy_type = POLICY_TYPES[model]
+    if pretrained is not None:
+        flags |= {"policy.path": str(pretrained), "num_workers": "1", "wandb.enable": "false"}
+        flags |= {"policy.device": "cpu", "policy.push_to_hub": "false", "log_freq": "50"}
+    elif model == "PatchWAM":
         flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
-        flags |= {"policy.image_size": f"[{args.image_size},{args.image_size}]"}
-        policy_type = "patchwam"
+        size, rows = patchwam_frame(args.image_size, getattr(args, "cameras", ""))
+        flags |= {"policy.image_size": json.dumps(size).replace(" ", "")}
+        flags |= {"policy.camera_row_heights": json.dumps(rows).replace(" ", "")} if rows else {}
     else:
-        policy_type, fields = PEERS[model]
+        _, fields = PEERS[model]
         flags |= {"policy.type": policy_type, **{f"policy.{k}": str(v) for k, v in fields.items()}}
         flags |= {"policy.device": "cpu", "policy.push_to_hub": "false", "num_workers": "1"}
         flags |= {"log_freq": "50", "wandb.enable": "false"}

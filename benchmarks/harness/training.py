@@ -113,8 +113,11 @@ def saved_parameters(ckpt: Path) -> int:
         return sum(math.prod(f.get_slice(k).get_shape()) for k in f.keys())  # noqa: SIM118
 
 
-def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -> dict:
-    """Train once for the budget (or read back the finished training) -> ``training.json``."""
+def train(
+    model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, args, pretrained: Path | None = None
+) -> dict:
+    """Train once for the budget (or read back the finished training) -> ``training.json``;
+    ``pretrained``: fine-tune that checkpoint (``harness.peers.train_command``)."""
     done = run_dir / "training.json"
     if done.exists():
         return json.loads(done.read_text())
@@ -123,7 +126,7 @@ def train(model: str, data: Path, codec: Path, run_dir: Path, seed: int, args) -
     every = 60 * args.eval_every_minutes if args.eval_every_minutes else None
     marks = tuple(every * k for k in range(1, math.ceil(budget_s / every))) if every else ()
     print(f"Training {model} (seed {seed}) on {data.name} for {args.budget_minutes} min", flush=True)
-    command = train_command(model, data, codec, run_dir, seed, args)
+    command = train_command(model, data, codec, run_dir, seed, args, pretrained)
     result = train_for(
         command,
         run_dir / "train.log",
