@@ -187,14 +187,20 @@ def needed(path: Path, run_id: str) -> Path:
     return path
 
 
-def training_flags(model: str, budget_minutes: float, settings: Path | None) -> dict[str, dict[str, str]]:
-    """``args.flags`` of ``harness.training.train``: the base setting (or the sweep's choice) of
-    ``model`` on the wall-clock cosine schedule of ``budget_minutes``."""
+def training_args(model: str, budget_minutes: float, settings: Path | None) -> Namespace:
+    """What ``harness.training.train`` takes: batch 8 at 64x64 for ``budget_minutes``, in the base
+    setting of ``model`` (or the sweep's choice) on the wall-clock cosine schedule of that budget."""
     if settings is not None:
         flags = tuned_flags(settings, budget_minutes)[POLICY_TYPES[model]]
     else:
         flags = point_flags(model, "base", budget_minutes, POINTS[model])
-    return {t: {} for t in POLICY_TYPES.values()} | {POLICY_TYPES[model]: flags}
+    return Namespace(
+        image_size=IMAGE_SIZE,
+        batch_size=8,
+        budget_minutes=budget_minutes,
+        eval_every_minutes=None,
+        flags={t: {} for t in POLICY_TYPES.values()} | {POLICY_TYPES[model]: flags},
+    )
 
 
 def execute(run: Run, out: Path, args) -> dict:
@@ -230,13 +236,7 @@ def execute(run: Run, out: Path, args) -> dict:
             needed(out / "codec" / data, f"codec/{data}") if model == "PatchWAM" else None,
             out / run.id,
             0,
-            Namespace(
-                image_size=IMAGE_SIZE,
-                batch_size=8,
-                budget_minutes=args.pretrain_minutes,
-                eval_every_minutes=None,
-                flags=training_flags(model, args.pretrain_minutes, args.settings),
-            ),
+            training_args(model, args.pretrain_minutes, args.settings),
         )
         return {"training": training}
     return finetune(run, out, args)
@@ -261,13 +261,7 @@ def finetune(run: Run, out: Path, args) -> dict:
         codec,
         run_dir,
         p["seed"],
-        Namespace(
-            image_size=IMAGE_SIZE,
-            batch_size=8,
-            budget_minutes=args.finetune_minutes,
-            eval_every_minutes=None,
-            flags=training_flags(model, args.finetune_minutes, args.settings),
-        ),
+        training_args(model, args.finetune_minutes, args.settings),
         pretrained=pretrained,
     )
     final = Path(training["checkpoints"][-1]["path"]) / "pretrained_model"

@@ -5,8 +5,7 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
-from safetensors.torch import save_file
+from test_tuning_sweep import FakeCLIs
 
 import lerobot_patchwam.world_model.scoring as scoring
 from benchmarks import pretraining
@@ -15,27 +14,18 @@ from benchmarks.harness.peers import description
 from lerobot_patchwam.sim.tasks import MT10_TASKS
 
 
-class Fakes:
-    """Stand-ins for the recorder, the mixer, the codec fit, lerobot-train and lerobot-eval."""
+class Fakes(FakeCLIs):
+    """Stand-ins for the recorder, the mixer, the codec fit, lerobot-train (the sweep's: one
+    checkpoint at update 300) and lerobot-eval."""
 
     def __init__(self):
-        self.recorded, self.trained, self.evaluated = [], [], []
+        super().__init__()
+        self.recorded = []
 
     def record(self, task, root, episodes, image_size, seed=0, action_noise=0.0, **kw):
         self.recorded.append({"task": task, "episodes": episodes, "seed": seed, "noise": action_noise, **kw})
         Path(root).mkdir(parents=True)
         return {"episodes": episodes}
-
-    def train_for(self, args, log_file, checkpoints, budget_s, marks_s=()):
-        self.trained.append(args)
-        model = checkpoints / "000300" / "pretrained_model"
-        model.mkdir(parents=True)
-        save_file({"w": torch.zeros(2, 3)}, model / "model.safetensors")
-        return {
-            "stopped": True,
-            "wall_s": budget_s,
-            "checkpoints": [{"step": 300, "elapsed_s": budget_s, "path": str(model.parent)}],
-        }
 
     def eval(self, args, log):
         flags = dict(a[2:].split("=", 1) for a in args[1:])
