@@ -1,23 +1,25 @@
-"""LIBERO end to end at toy scale: a tiny-preset PatchWAM with the paper's two-view composition
-(agent view and wrist view side by side) trained for a few updates on random data of LIBERO's
-features, then one short episode of `lerobot-eval --env.type=libero`.
+"""LIBERO end to end at toy scale, offline: the scene assets hf-libero can ask for, a tiny-preset
+PatchWAM with the paper's two-view composition (agent view beside wrist view) trained for a few
+updates on random data of LIBERO's features, one bounded episode of `lerobot-eval --env.type=libero`
+on the first task of each of the paper's four suites, and what a step costs at two image sizes.
 
 LeRobot's `libero` extra (hf-libero, robosuite) pins MuJoCo 3.3.7, older than the 3.8 the
 project's MetaWorld and Fetch envs use, so it lives in an environment of its own that sees the
-project's one through a .pth file (nothing of the main environment changes):
+project's one (`make libero`, `scripts/setup_libero.sh`; nothing of `.venv` changes):
 
-    python3.12 -m venv /tmp/libero_venv
-    .venv/bin/python -c "import site; print(site.getsitepackages()[0])" > /tmp/libero_venv/lib/python3.12/site-packages/main.pth
-    /tmp/libero_venv/bin/pip install "hf-libero>=0.1.4,<0.2"
-    MUJOCO_GL=egl /tmp/libero_venv/bin/python -m benchmarks.libero_smoke --output /tmp/libero_smoke
+    make libero
+    MUJOCO_GL=egl OMP_NUM_THREADS=1 .venv-libero/bin/python -m benchmarks.libero_smoke --output outputs/libero_smoke
 
-Writes `results.json` (the eval's summary and the wall time of each part).
+Writes `results.json`: the missing assets (none expected), the eval's per-suite summary, the wall
+time of each part, and per image size the seconds of a reset and of a step (physics and the render
+of both views).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -26,8 +28,8 @@ import numpy as np
 
 from lerobot_patchwam.commands.runner import run_logged
 from lerobot_patchwam.data.writing import atomic_dataset, write_episodes
+from lerobot_patchwam.sim.libero import CAMERAS, SUITES, missing_assets, step_cost, used_objects
 
-CAMERAS = ("observation.images.image", "observation.images.image2")  # LeRobot's LIBERO names
 STATE_DIM, ACTION_DIM = 8, 7
 
 
@@ -56,14 +58,29 @@ def tiny_libero_dataset(root: Path, episodes: int = 2, length: int = 24) -> Path
     return root
 
 
-def main():
-    p = argparse.ArgumentParser()
+def main(argv: list[str] | None = None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--output", type=Path, default=Path("outputs/libero_smoke"))
+    p.add_argument("--suites", nargs="+", default=list(SUITES), choices=SUITES)
     p.add_argument("--episode-length", type=int, default=8)
-    args = p.parse_args()
+    p.add_argument(
+        "--cost-sizes", type=int, nargs="*", default=[128, 224], help="image sizes to time a step at"
+    )
+    p.add_argument("--cost-steps", type=int, default=20, help="steps timed per size")
+    args = p.parse_args(argv)
     out = args.output.resolve()
     out.mkdir(parents=True, exist_ok=True)
+    for part in ("train", "eval"):  # a rerun starts afresh
+        shutil.rmtree(out / part, ignore_errors=True)
     py, times = sys.executable, {}
+    result = {
+        "missing_assets": missing_assets(used_objects(args.suites)),
+        "missing_registered": missing_assets(),
+    }
+    if result["missing_assets"]:
+        raise SystemExit(
+            f"LIBERO's assets lack what the suites use: {result['missing_assets']}. Rerun `make libero`."
+        )
     t = time.time()
     data = tiny_libero_dataset(out / "data")
     run_logged(
@@ -98,8 +115,10 @@ def main():
             "lerobot.scripts.lerobot_eval",
             f"--policy.path={ckpt}",
             "--env.type=libero",
-            "--env.task=libero_spatial",
+            f"--env.task={','.join(args.suites)}",
             "--env.task_ids=[0]",
+            "--env.observation_height=64",
+            "--env.observation_width=64",
             f"--env.episode_length={args.episode_length}",
             "--eval.n_episodes=1",
             "--eval.batch_size=1",
@@ -110,7 +129,8 @@ def main():
     )
     times["eval_s"] = time.time() - t
     info = json.loads((out / "eval" / "eval_info.json").read_text())
-    result = {"overall": info["overall"], **times}
+    result |= {"per_suite": info.get("per_group", {}), "overall": info["overall"], **times}
+    result["step_cost"] = [step_cost("libero_object", size, args.cost_steps) for size in args.cost_sizes]
     (out / "results.json").write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
 

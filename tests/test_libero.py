@@ -1,0 +1,56 @@
+"""LIBERO offline: the scene assets come from the package index and hf-libero finds every one the
+paper's suites use; `lerobot-eval --env.type=libero` runs a two-view PatchWAM on each suite.
+
+The episodes run in LIBERO's own environment (`make libero`, which `make test` builds first):
+hf-libero pins a MuJoCo older than the project's."""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from lerobot_patchwam.sim.libero import SUITES, referenced_files
+
+REPO = Path(__file__).resolve().parents[1]
+LIBERO_PYTHON = Path(os.environ.get("LIBERO_VENV", REPO / ".venv-libero")) / "bin" / "python"
+
+
+def test_the_files_an_mjcf_names_resolve_against_its_compilers_folders(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    (tmp_path / "meshes" / "a.obj").write_text("")
+    (tmp_path / "tex.png").write_text("")
+    xml = tmp_path / "obj.xml"
+    xml.write_text(
+        '<mujoco><compiler meshdir="meshes"/><asset><mesh file="a.obj"/><mesh file="gone.obj"/>'
+        '<texture file="tex.png"/></asset></mujoco>'
+    )
+    files = referenced_files(xml)
+    assert files == [tmp_path / "meshes" / "a.obj", tmp_path / "meshes" / "gone.obj", tmp_path / "tex.png"]
+    assert [f.name for f in files if not f.exists()] == ["gone.obj"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not LIBERO_PYTHON.exists(), reason="LIBERO's environment is missing: run `make libero`")
+def test_every_suite_runs_a_two_view_patchwam_episode_offline(tmp_path):
+    out = tmp_path / "smoke"
+    cmd = [str(LIBERO_PYTHON), "-m", "benchmarks.libero_smoke", "--output", str(out)]
+    cmd += ["--episode-length", "4", "--cost-sizes", "64", "--cost-steps", "3"]
+    env = os.environ | {"MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    res = json.loads((out / "results.json").read_text())
+    # every object the four suites place is in the installed tree; of hf-libero's whole registry
+    # only three objects no task uses are absent from the index's packages
+    assert res["missing_assets"] == {}
+    assert set(res["missing_registered"]) == {"cherries", "corn", "mayo"}
+    assert set(res["per_suite"]) == set(SUITES)
+    for suite in SUITES:
+        assert res["per_suite"][suite]["n_episodes"] == 1
+        assert Path(res["per_suite"][suite]["video_paths"][0]).stat().st_size > 0
+    (cost,) = res["step_cost"]
+    assert cost["views"] == {"image": [64, 64, 3], "image2": [64, 64, 3]} and cost["step_s"] > 0
+    # the checkpoint composed LeRobot's two LIBERO views side by side, as the paper's LIBERO runs
+    config = json.loads((out / "train/checkpoints/last/pretrained_model/config.json").read_text())
+    assert config["camera_layout"] == [["observation.images.image", "observation.images.image2"]]
