@@ -29,10 +29,12 @@ The protocol, fixed before any run (``POINTS``, ``TUNING_TASKS``, ``TUNING_SEED`
   or ran while the other core did anything but the other tuning task's sweep (the two processes
   run together, nothing beside them); each redo is listed in ``redo.json`` with its reason. A training stopped before its
   budget (an interrupted sweep) starts again from scratch.
-- **One kind of machine**: every run records the CPU it ran on (``harness/machine.py``), and a
-  folder whose runs were made on another kind refuses new ones: minutes are not comparable
-  between CPUs (bf16 is several times faster than fp32 on one with AMX, tens of times slower on
-  one without).
+- **One kind of machine, one speed**: every run records the CPU it ran on and the host's measured
+  fp32 speed (``harness/machine.py``), and a folder whose runs were made on another kind, or on a
+  host more than 1.5x faster or slower, refuses new ones: minutes are not comparable between CPUs
+  (bf16 is several times faster than fp32 on one with AMX, tens of times slower on one without),
+  nor between leases of one CPU model (two "AMD EPYC" leases trained at rates 1.8-2.2x apart). A
+  run made on a host of another speed than the folder's is redone (``--redo``, the reason listed).
 
 Each run's per-episode results (seed, success, max and summed reward) are written beside it and
 gathered, with every run's flags, updates and training and evaluation time, into
@@ -256,6 +258,12 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
         }
     )
     lines += [f"Machine: {'; '.join(machines)}."] if machines else []
+    speeds = [r["machine"]["fp32_gflops"] for r in runs if "fp32_gflops" in r.get("machine", {})]
+    if speeds:
+        lines += [
+            f"Host speed (fp32 GFLOP/s, one thread): {min(speeds):.0f}-{max(speeds):.0f} over {len(speeds)} "
+            f"runs; not recorded for {len(runs) - len(speeds)}."
+        ]
     redone = [f"{e['run']} ({e['reason']})" for e in sweep.get("redo", [])]
     lines += [f"Redone: {'; '.join(redone) if redone else 'none'}.", ""]
     return "\n".join(lines)

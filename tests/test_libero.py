@@ -1,5 +1,6 @@
 """LIBERO offline: the scene assets come from the package index and hf-libero finds every one the
-paper's suites use; `lerobot-eval --env.type=libero` runs a two-view PatchWAM on each suite.
+paper's suites use; `lerobot-eval --env.type=libero` runs a two-view PatchWAM on each suite; the
+scripted LIBERO-Object expert records LeRobot's LIBERO features.
 
 The episodes run in LIBERO's own environment (`make libero`, which `make test` builds first):
 hf-libero pins a MuJoCo older than the project's."""
@@ -11,7 +12,9 @@ from pathlib import Path
 
 import pytest
 
+from lerobot_patchwam.data.reading import open_dataset
 from lerobot_patchwam.sim.libero import SUITES, referenced_files
+from lerobot_patchwam.sim.tasks import TaskSpec, check_task, make_expert_env, resolve_tasks, task_spec
 
 REPO = Path(__file__).resolve().parents[1]
 LIBERO_PYTHON = Path(os.environ.get("LIBERO_VENV", REPO / ".venv-libero")) / "bin" / "python"
@@ -54,3 +57,45 @@ def test_every_suite_runs_a_two_view_patchwam_episode_offline(tmp_path):
     # the checkpoint composed LeRobot's two LIBERO views side by side, as the paper's LIBERO runs
     config = json.loads((out / "train/checkpoints/last/pretrained_model/config.json").read_text())
     assert config["camera_layout"] == [["observation.images.image", "observation.images.image2"]]
+
+
+def test_libero_object_names_its_ten_tasks_with_lerobots_libero_sizes():
+    assert resolve_tasks("libero_object") == [f"libero_object/{i}" for i in range(10)]
+    assert task_spec("libero_object/3") == TaskSpec(state_dim=8, action_dim=7, fps=20, max_steps=280)
+    with pytest.raises(ValueError, match="SUITE/N"):
+        check_task("libero_object/10")
+    with pytest.raises(ValueError, match="Unknown LIBERO task 'libero_objects'"):
+        check_task("libero_objects")
+
+
+def test_recording_libero_outside_its_environment_says_where_to_record():
+    pytest.importorskip("lerobot")
+    try:
+        import libero  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("LIBERO is installed in this environment")
+    with pytest.raises(ValueError, match="make libero"):
+        make_expert_env("libero_object/0", 32)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not LIBERO_PYTHON.exists(), reason="LIBERO's environment is missing: run `make libero`")
+def test_the_scripted_expert_records_libero_object_with_lerobots_libero_features(tmp_path):
+    root = tmp_path / "data"
+    cmd = [str(LIBERO_PYTHON), "-m", "lerobot_patchwam.commands.record", "--task", "libero_object/0"]
+    cmd += ["--episodes", "1", "--image-size", "32", "--root", str(root)]
+    env = os.environ | {"MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    ds = open_dataset(root)
+    assert ds.meta.camera_keys == ["observation.images.image", "observation.images.image2"]
+    assert ds.meta.features["observation.state"]["shape"] == (8,)
+    assert ds.meta.features["action"]["shape"] == (7,)
+    assert ds.meta.fps == 20 and ds.meta.total_episodes == 1  # kept only because the expert succeeded
+    frame = ds[0]
+    assert frame["task"] == "pick up the alphabet soup and place it in the basket"
+    assert frame["observation.images.image"].shape == (3, 32, 32)
+    last = ds[ds.meta.total_frames - 1]
+    assert last["action"][-1] == -1.0  # the script ends by opening the gripper over the basket

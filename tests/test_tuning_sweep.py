@@ -9,7 +9,7 @@ from safetensors.torch import save_file
 
 from benchmarks import tuning_sweep
 from benchmarks.harness import evaluation, training
-from benchmarks.harness.machine import machine
+from benchmarks.harness.machine import machine, same_machine
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
 
 # The stand-in evaluation's successes by setting folder: "5 actions" best, then "1 action,
@@ -122,6 +122,16 @@ def test_every_setting_gets_the_same_training_and_the_seventh_merges_the_two_bes
     run_file.write_text(json.dumps(run | {"machine": run["machine"] | {"cpu": "another CPU"}}))
     with pytest.raises(SystemExit, match="another kind of machine"):
         tuning_sweep.main(argv)
+
+
+def test_a_folder_refuses_runs_from_a_host_of_another_speed():
+    here = machine()
+    assert here["fp32_gflops"] > 0
+    with pytest.raises(SystemExit, match=r"2\.2x as fast as this one"):
+        same_machine([{"machine": here | {"fp32_gflops": 2.2 * here["fp32_gflops"]}}], here, "out")
+    same_machine([{"machine": here | {"fp32_gflops": 1.2 * here["fp32_gflops"]}}], here, "out")  # within
+    unmeasured = {k: v for k, v in here.items() if k != "fp32_gflops"}
+    same_machine([{"machine": unmeasured}], here, "out")  # runs made before speeds were recorded
 
 
 def test_the_combined_setting_waits_for_every_change_and_takes_the_next_best_on_a_clash():

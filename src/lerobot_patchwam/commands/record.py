@@ -2,6 +2,8 @@
 
     patchwam-record --task drawer-open-v3 --episodes 50 --image-size 64 --root data/drawer-open
     patchwam-record --task mt10 --episodes 20 --root data/mt10   # 20 episodes of each MT10 task
+    .venv-libero/bin/python -m lerobot_patchwam.commands.record --task libero_object --episodes 20 \
+        --image-size 128 --root data/libero_object   # LIBERO-Object, in LIBERO's environment (make libero)
 
 Several tasks (comma-separated, or ``mt10`` for MetaWorld's MT10 set) go into one dataset, each
 episode carrying its task's description as its ``task`` string.
@@ -37,7 +39,10 @@ def add_recording_arguments(
     (``several_tasks``: ``--task`` may name several)."""
     task_help = f"one of: {', '.join(task_names())}"
     if several_tasks:
-        task_help = "a task, several comma-separated, or mt10 (MetaWorld's MT10 set); " + task_help
+        task_help = (
+            "a task, several comma-separated, mt10 (MetaWorld's MT10 set), or libero_object[/N] (LIBERO-Object, "
+            "in LIBERO's environment: make libero); " + task_help
+        )
     parser.add_argument("--task", default="drawer-open-v3", help=task_help)
     per_task = " of each task" if several_tasks else ""
     parser.add_argument("--episodes", type=int, default=50, help=f"successful episodes to record{per_task}")

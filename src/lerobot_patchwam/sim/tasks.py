@@ -1,4 +1,6 @@
-"""The tasks ``patchwam-record`` knows: MetaWorld's 50 tasks, its MT10 set, and the Fetch tasks."""
+"""The tasks ``patchwam-record`` knows: MetaWorld's 50 tasks, its MT10 set, the Fetch tasks, and
+LIBERO-Object's ten (``libero_object/N``, or ``libero_object`` for all; LIBERO's environment only,
+``make libero``)."""
 
 from __future__ import annotations
 
@@ -19,7 +21,8 @@ MT10_TASKS = (
     "window-open-v3",
     "window-close-v3",
 )
-TASK_SETS = {"mt10": MT10_TASKS}
+LIBERO_OBJECT_TASKS = tuple(f"libero_object/{i}" for i in range(10))
+TASK_SETS = {"mt10": MT10_TASKS, "libero_object": LIBERO_OBJECT_TASKS}
 
 
 @dataclass(frozen=True)
@@ -51,18 +54,35 @@ def resolve_tasks(task: str | Sequence[str]) -> list[str]:
                 raise ValueError(f"The task {t!r} is named twice in {task!r}.")
             tasks.append(t)
     if not tasks:
-        raise ValueError(f"No task named in {task!r}. Valid tasks: {', '.join(task_names())}, or mt10.")
+        raise ValueError(
+            f"No task named in {task!r}. Valid tasks: {', '.join(task_names())}, or mt10; with LIBERO's environment libero_object or libero_object/N."
+        )
     return tasks
 
 
+def is_libero(task: str) -> bool:
+    return task.startswith("libero_")
+
+
 def check_task(task: str) -> None:
+    if is_libero(task):
+        from .libero_expert import parse_task
+
+        parse_task(task)
+        return
     if task not in FETCH_TASKS and task.removeprefix("metaworld-") not in task_names():
-        raise ValueError(f"Unknown task {task!r}. Valid tasks: {', '.join(task_names())}, or mt10.")
+        raise ValueError(
+            f"Unknown task {task!r}. Valid tasks: {', '.join(task_names())}, or mt10; with LIBERO's environment libero_object or libero_object/N."
+        )
 
 
 def task_spec(task: str) -> TaskSpec:
     """The state and action sizes, frame rate and expert step limit of a task."""
     check_task(task)
+    if is_libero(task):
+        from .libero_expert import ACTION_DIM, FPS, MAX_STEPS, STATE_DIM
+
+        return TaskSpec(STATE_DIM, ACTION_DIM, FPS, MAX_STEPS)
     return TaskSpec(4, 4, 25, 50) if task in FETCH_TASKS else TaskSpec(4, 4, 80, 200)
 
 
@@ -71,7 +91,9 @@ def make_expert_env(task: str, image_size: int, **env_kwargs):
     ``patchwam_metaworld`` / ``patchwam_fetch`` env types build; ``env_kwargs`` such as
     ``max_episode_steps`` go to it), and its spec."""
     spec = task_spec(task)
-    if task in FETCH_TASKS:
+    if is_libero(task):
+        from .libero_expert import LiberoExpertEnv as Env
+    elif task in FETCH_TASKS:
         from .fetch import FetchEnv as Env
     else:
         from .metaworld import CheapMetaworldEnv as Env
