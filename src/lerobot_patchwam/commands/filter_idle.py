@@ -11,7 +11,7 @@ the paper gives no tolerance, so the command asks for one. Each episode keeps it
 steps; the remaining steps are written, in order, into a new dataset (timestamps renumbered at the
 dataset's fps, statistics recomputed), so that training windows are formed on the filtered episodes.
 
-The copy is written whole or not at all (:func:`~lerobot_patchwam.data.writing.atomic_dataset`);
+The copy is written whole or not at all (:func:`~lerobot_patchwam.data.writing.atomic_copy_of`);
 a report of the steps each episode lost is printed and written beside it as
 ``OUTPUT.idle_report.json``. Frames are decoded and stored again: images losslessly, videos
 re-encoded with LeRobot's defaults.
@@ -29,7 +29,7 @@ from lerobot.utils.constants import ACTION, DEFAULT_FEATURES, OBS_STATE
 from tqdm import tqdm
 
 from ..data.reading import open_dataset
-from ..data.writing import atomic_dataset, stored_frame
+from ..data.writing import atomic_copy_of, stored_frame
 
 
 def idle_steps(action: np.ndarray, state: np.ndarray, tolerance: float) -> np.ndarray:
@@ -91,15 +91,7 @@ def filter_idle(
         episodes.append({"episode_index": episode, "length": n, "removed": int(remove.sum())})
         kept.append(start + np.flatnonzero(~remove))
 
-    with atomic_dataset(
-        repo_id or f"local/{output.name}",
-        output,
-        int(meta.fps),
-        features,
-        overwrite=overwrite,
-        use_videos=bool(meta.video_keys),
-        robot_type=meta.robot_type,
-    ) as target:
+    with atomic_copy_of(meta, output, features, repo_id, overwrite) as target:
         bar = tqdm(
             total=sum(len(k) for k in kept), desc="Copying active steps", unit="frame", disable=not progress
         )

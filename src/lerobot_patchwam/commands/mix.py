@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from ..data.action_free import MISSING_ACTION, MISSING_ACTION_FEATURE, write_labelled_action_stats
 from ..data.reading import open_dataset
-from ..data.writing import atomic_dataset, stored_frame
+from ..data.writing import atomic_copy_of, stored_frame
 
 
 def _signature(features: dict) -> dict:
@@ -75,15 +75,7 @@ def mix(
     labelled: list[np.ndarray] = []
     summary = []
     total = sum(ds.meta.total_frames for ds in sources)
-    with atomic_dataset(
-        repo_id or f"local/{output.name}",
-        output,
-        int(first.fps),
-        features,
-        overwrite=overwrite,
-        use_videos=bool(first.video_keys),
-        robot_type=first.robot_type,
-    ) as target:
+    with atomic_copy_of(first, output, features, repo_id, overwrite) as target:
         bar = tqdm(total=total, desc="Mixing", unit="frame", disable=not progress)
         for root, ds in zip(roots, sources, strict=True):
             has_flag = MISSING_ACTION in ds.meta.features

@@ -53,6 +53,23 @@ def atomic_dataset(
                     dataset.finalize()
 
 
+def atomic_copy_of(
+    meta, output: str | Path, features: dict, repo_id: str | None = None, overwrite: bool = False
+):
+    """``atomic_dataset`` for a dataset made from an existing one (its metadata ``meta``): the
+    source's frame rate, storage (videos or images) and robot type, ``features`` for its features
+    and ``local/<output's name>`` unless ``repo_id`` is given."""
+    return atomic_dataset(
+        repo_id or f"local/{Path(output).name}",
+        output,
+        int(meta.fps),
+        features,
+        overwrite=overwrite,
+        use_videos=bool(meta.video_keys),
+        robot_type=meta.robot_type,
+    )
+
+
 def write_episodes(dataset: LeRobotDataset, episodes: Iterable[list[dict]]) -> int:
     """Add each episode's frames (dicts of feature -> value, with ``task``) and save it."""
     count = 0
