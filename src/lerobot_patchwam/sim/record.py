@@ -24,12 +24,8 @@ from tqdm import tqdm
 
 from ..data.action_free import MISSING_ACTION, MISSING_ACTION_FEATURE, action_free_frame
 from ..data.writing import atomic_dataset
+from .libero import CAMERAS as LIBERO_CAMERAS
 from .tasks import is_libero, make_expert_env, resolve_tasks, task_spec
-
-LIBERO_VIEWS = [
-    "image",
-    "image2",
-]  # LeRobot's LIBERO names: observation.images.image (agent), .image2 (wrist)
 
 
 def camera_keys(cameras: Sequence[str] = ()) -> list[str]:
@@ -140,9 +136,9 @@ def record(
         )
     disable_progress_bar()  # one bar per episode from `datasets` would drown ours
     rng = np.random.default_rng(seed)
-    names = [c.strip() for c in cameras.split(",") if c.strip()] or (
-        LIBERO_VIEWS if is_libero(tasks[0]) else []
-    )
+    names = [c.strip() for c in cameras.split(",") if c.strip()]
+    if not names and is_libero(tasks[0]):  # LIBERO's two views, under LeRobot's names
+        names = [key.removeprefix(f"{OBS_IMAGES}.") for key in LIBERO_CAMERAS]
     features = dataset_features(image_size, spec.state_dim, spec.action_dim, use_videos, action_free, names)
 
     def record_task(ds, task: str, max_steps: int | None = max_steps) -> dict:

@@ -54,10 +54,16 @@ def resolve_tasks(task: str | Sequence[str]) -> list[str]:
                 raise ValueError(f"The task {t!r} is named twice in {task!r}.")
             tasks.append(t)
     if not tasks:
-        raise ValueError(
-            f"No task named in {task!r}. Valid tasks: {', '.join(task_names())}, or mt10; with LIBERO's environment libero_object or libero_object/N."
-        )
+        raise ValueError(f"No task named in {task!r}. {valid_tasks()}")
     return tasks
+
+
+def valid_tasks() -> str:
+    """The sentence an unknown task's error ends with."""
+    return (
+        f"Valid tasks: {', '.join(task_names())}, or mt10; in LIBERO's environment (make libero) "
+        "libero_object or libero_object/N."
+    )
 
 
 def is_libero(task: str) -> bool:
@@ -71,9 +77,7 @@ def check_task(task: str) -> None:
         parse_task(task)
         return
     if task not in FETCH_TASKS and task.removeprefix("metaworld-") not in task_names():
-        raise ValueError(
-            f"Unknown task {task!r}. Valid tasks: {', '.join(task_names())}, or mt10; with LIBERO's environment libero_object or libero_object/N."
-        )
+        raise ValueError(f"Unknown task {task!r}. {valid_tasks()}")
 
 
 def task_spec(task: str) -> TaskSpec:
