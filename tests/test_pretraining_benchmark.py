@@ -18,8 +18,8 @@ class Fakes(FakeCLIs):
     """Stand-ins for the recorder, the mixer, the codec fit, lerobot-train (the sweep's: one
     checkpoint at update 300) and lerobot-eval."""
 
-    def __init__(self):
-        super().__init__()
+    def __init__(self, monkeypatch):
+        super().__init__(monkeypatch)
         self.recorded = []
 
     def record(self, task, root, episodes, image_size, seed=0, action_noise=0.0, **kw):
@@ -49,7 +49,7 @@ class Fakes(FakeCLIs):
 
 @pytest.fixture
 def fakes(monkeypatch):
-    f = Fakes()
+    f = Fakes(monkeypatch)
     monkeypatch.setattr(pretraining, "record", f.record)
     monkeypatch.setattr(
         pretraining, "mix", lambda sources, root: Path(root).mkdir(parents=True) or {"sources": len(sources)}

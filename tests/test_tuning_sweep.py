@@ -9,6 +9,7 @@ from safetensors.torch import save_file
 
 from benchmarks import tuning_sweep
 from benchmarks.harness import evaluation, training
+from benchmarks.harness import machine as harness_machine
 from benchmarks.harness.machine import machine, same_machine
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
 
@@ -19,7 +20,12 @@ REWARD = {"5_actions": 9.0, "1_action_ensembled": 8.0, "lr_3e-4": 7.0, "combined
 
 
 class FakeCLIs:
-    def __init__(self):
+    """Stand-ins for lerobot-train and lerobot-eval. Made in a test, they also fix the host's
+    measured speed: beside another test worker it swings 2x within a minute, and the rule that
+    reads it has its own test (``test_a_folder_refuses_runs_from_a_host_of_another_speed``)."""
+
+    def __init__(self, monkeypatch):
+        monkeypatch.setattr(harness_machine, "fp32_gflops", lambda: 60.0)
         self.trained, self.evaluated = [], []
 
     def train_for(self, args, log_file, checkpoints, budget_s, marks_s=()):
@@ -57,7 +63,7 @@ class FakeCLIs:
 def test_every_setting_gets_the_same_training_and_the_seventh_merges_the_two_best_changes(
     tmp_path, monkeypatch
 ):
-    fake = FakeCLIs()
+    fake = FakeCLIs(monkeypatch)
     monkeypatch.setattr(training, "train_for", fake.train_for)
     monkeypatch.setattr(evaluation, "run", fake.eval)
     monkeypatch.setattr(
