@@ -84,7 +84,8 @@ def test_recording_libero_outside_its_environment_says_where_to_record():
 @pytest.mark.skipif(not LIBERO_PYTHON.exists(), reason="LIBERO's environment is missing: run `make libero`")
 def test_the_scripted_expert_records_libero_object_with_lerobots_libero_features(tmp_path):
     root = tmp_path / "data"
-    cmd = [str(LIBERO_PYTHON), "-m", "lerobot_patchwam.commands.record", "--task", "libero_object/0"]
+    # the salad dressing: a bottle taller than the fingers, which the hand must grasp below its top
+    cmd = [str(LIBERO_PYTHON), "-m", "lerobot_patchwam.commands.record", "--task", "libero_object/2"]
     cmd += ["--episodes", "1", "--image-size", "32", "--root", str(root)]
     env = os.environ | {"MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
@@ -94,8 +95,9 @@ def test_the_scripted_expert_records_libero_object_with_lerobots_libero_features
     assert ds.meta.features["observation.state"]["shape"] == (8,)
     assert ds.meta.features["action"]["shape"] == (7,)
     assert ds.meta.fps == 20 and ds.meta.total_episodes == 1  # kept only because the expert succeeded
+    assert "'attempts': 1," in proc.stdout  # at its first try
     frame = ds[0]
-    assert frame["task"] == "pick up the alphabet soup and place it in the basket"
+    assert frame["task"] == "pick up the salad dressing and place it in the basket"
     assert frame["observation.images.image"].shape == (3, 32, 32)
     last = ds[ds.meta.total_frames - 1]
     assert last["action"][-1] == -1.0  # the script ends by opening the gripper over the basket

@@ -13,7 +13,12 @@ seed (``init_states=False``), not from the 50 fixed initial states its evaluatio
 is never evaluated on a layout it was shown.
 
 The expert: above the object, down to it, close, lift, over the basket, open (the object drops in);
-each phase a proportional move of the end effector to a waypoint, the orientation held.
+each phase a proportional move of the end effector to a waypoint, the orientation held. The grasp
+point is the centre of the object's collision geometry, raised where the object is taller than the
+fingers so the palm stays above its top (the palm meets a bottle's top 3.5 cm above the grip site,
+and pushing on it slid the hand off the salad dressing); a flat box (1.7 cm) is reached to within
+6 mm, since a 1 cm tolerance left the pads above it. The gripper keeps its yaw: LIBERO-Object's
+sampler places every box with its short side across the fingers, so none needs turning.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ OPEN, CLOSE = -1.0, 1.0
 GAIN = 1.0 / 0.05  # a 5 cm error is a full-scale action (OSC_POSE's output_max)
 LIFT = 0.30  # the height of the hand above the basket's base while carrying and at release (m)
 REACHED, PHASE_STEPS = 0.01, 120  # a waypoint is reached within 1 cm; a phase gives up after 120 steps
+GRASP_REACHED = 0.006  # the grasp point within 6 mm (a flat box is 1.7 cm tall)
+PALM = 0.03  # the grip site at most this far below an object's top (the palm sits 3.5 cm above it)
 
 
 def parse_task(task: str) -> tuple[str, int]:
@@ -116,12 +123,12 @@ class LiberoExpertEnv:
         """The next action of the pick-and-place script (7-d, in [-1, 1])."""
         eef = self._eef()
         while True:
-            target, grip, hold = self.phases[self.phase]
+            target, grip, hold, reached = self.phases[self.phase]
             if target is None:  # hold still for ``hold`` steps (the gripper closing or opening)
                 if self.held < hold:
                     self.held += 1
                     return self._move(eef, eef, grip)
-            elif np.linalg.norm(target() - eef) > REACHED and self.held < PHASE_STEPS:
+            elif np.linalg.norm(target() - eef) > reached and self.held < PHASE_STEPS:
                 self.held += 1
                 return self._move(eef, target(), grip)
             if self.phase == len(self.phases) - 1:
@@ -134,22 +141,44 @@ class LiberoExpertEnv:
         self._inner = inner
         self._object, self._basket = inner.obj_of_interest[0], inner.obj_of_interest[-1]
         self._basket_z = float(self._pos(self._basket)[2])
+        model = inner.sim.model._model
+        root = model.body_rootid[inner.obj_body_id[self._object]]
+        self._geoms = [
+            g
+            for g in range(model.ngeom)
+            if model.body_rootid[model.geom_bodyid[g]] == root
+            and (model.geom_contype[g] or model.geom_conaffinity[g])
+        ]  # the object's collision geometry
         self.phases = [
-            (self._above_object, OPEN, 0),
-            (self._at_object, OPEN, 0),
-            (None, CLOSE, 15),
-            (self._lifted, CLOSE, 0),
-            (self._over_basket, CLOSE, 0),
-            (None, OPEN, 20),
-        ]  # (waypoint, gripper, steps to hold where there is no waypoint)
+            (self._above_object, OPEN, 0, REACHED),
+            (self._at_object, OPEN, 0, GRASP_REACHED),
+            (None, CLOSE, 15, None),
+            (self._lifted, CLOSE, 0, REACHED),
+            (self._over_basket, CLOSE, 0, REACHED),
+            (None, OPEN, 20, None),
+        ]  # (waypoint, gripper, steps to hold where there is no waypoint, how near is reached)
         self.phase = self.held = 0
 
     # the waypoints, from the objects' poses at the moment
     def _above_object(self):
-        return self._pos(self._object) + np.array([0.0, 0.0, 0.18])
+        return self._at_object() + np.array([0.0, 0.0, 0.18])
 
     def _at_object(self):
-        return self._pos(self._object) + np.array([0.0, 0.0, 0.01])
+        lo, hi = self._extent()
+        centre = (lo + hi) / 2
+        return np.r_[centre[:2], max(centre[2], hi[2] - PALM)]
+
+    def _extent(self) -> tuple[np.ndarray, np.ndarray]:
+        """The world-frame bounding box of the object's collision geometry now."""
+        model, data = self._inner.sim.model._model, self._inner.sim.data._data
+        corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8, 3)
+        points = [
+            data.geom_xpos[g]
+            + (model.geom_aabb[g][:3] + corners * model.geom_aabb[g][3:]) @ data.geom_xmat[g].reshape(3, 3).T
+            for g in self._geoms
+        ]
+        points = np.concatenate(points)
+        return points.min(0), points.max(0)
 
     def _lifted(self):
         return np.r_[self._eef()[:2], self._basket_z + LIFT]
