@@ -60,7 +60,7 @@ from lerobot_patchwam.commands.fit_codec import fit_codec
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
 
 from .harness.evaluation import episode_results, evaluated
-from .harness.machine import machine, same_machine
+from .harness.machine import machine, recorded_speeds, same_machine
 from .harness.peers import MODELS, POLICY_TYPES, description
 from .harness.training import train
 
@@ -258,7 +258,7 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
         }
     )
     lines += [f"Machine: {'; '.join(machines)}."] if machines else []
-    speeds = [r["machine"]["fp32_gflops"] for r in runs if "fp32_gflops" in r.get("machine", {})]
+    speeds = recorded_speeds(runs)
     if speeds:
         lines += [
             f"Host speed (fp32 GFLOP/s, one thread): {min(speeds):.0f}-{max(speeds):.0f} over {len(speeds)} "

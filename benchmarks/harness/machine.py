@@ -67,6 +67,11 @@ def kind(m: dict) -> tuple:
     return m["cpu"], m["capability"], m["amx"], m["cores"]
 
 
+def recorded_speeds(runs: list[dict]) -> list[float]:
+    """The ``fp32_gflops`` of those ``runs`` whose machine recorded it."""
+    return [r["machine"]["fp32_gflops"] for r in runs if "fp32_gflops" in r.get("machine", {})]
+
+
 def same_machine(runs: list[dict], here: dict, where: str) -> None:
     """Refuses (``SystemExit``) to add runs made here to ``runs`` made on another kind of machine, or
     on one whose measured speed differs by more than ``SPEED_TOLERANCE`` from the median of those
@@ -78,7 +83,7 @@ def same_machine(runs: list[dict], here: dict, where: str) -> None:
             "A wall-clock table is comparable only on one kind: continue it on such a machine, or start "
             "another --output here."
         )
-    speeds = [r["machine"]["fp32_gflops"] for r in runs if "fp32_gflops" in r.get("machine", {})]
+    speeds = recorded_speeds(runs)
     if speeds and here.get("fp32_gflops"):
         ratio = here["fp32_gflops"] / statistics.median(speeds)
         if not 1 / SPEED_TOLERANCE <= ratio <= SPEED_TOLERANCE:

@@ -28,9 +28,11 @@ import re
 import numpy as np
 from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
 
-SUITE_TASKS = {"libero_spatial": 10, "libero_object": 10, "libero_goal": 10, "libero_10": 10}
+from .libero import SUITES
+
+SUITE_TASKS = dict.fromkeys(SUITES, 10)  # every suite of the paper's Table 1 has ten tasks
 EXPERT_SUITES = ("libero_object",)  # the suites the scripted expert solves
-TASK_PATTERN = re.compile(r"^(libero_spatial|libero_object|libero_goal|libero_10)/(\d+)$")
+TASK_PATTERN = re.compile(rf"^({'|'.join(SUITES)})/(\d+)$")
 FPS, STATE_DIM, ACTION_DIM, MAX_STEPS = 20, 8, 7, 280  # LeRobot's step limit for libero_object
 OPEN, CLOSE = -1.0, 1.0
 GAIN = 1.0 / 0.05  # a 5 cm error is a full-scale action (OSC_POSE's output_max)
@@ -38,6 +40,9 @@ LIFT = 0.30  # the height of the hand above the basket's base while carrying and
 REACHED, PHASE_STEPS = 0.01, 120  # a waypoint is reached within 1 cm; a phase gives up after 120 steps
 GRASP_REACHED = 0.006  # the grasp point within 6 mm (a flat box is 1.7 cm tall)
 PALM = 0.03  # the grip site at most this far below an object's top (the palm sits 3.5 cm above it)
+CORNERS = (
+    np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+)  # a box's 8 corners, in half-sizes
 
 
 def parse_task(task: str) -> tuple[str, int]:
@@ -128,9 +133,9 @@ class LiberoExpertEnv:
                 if self.held < hold:
                     self.held += 1
                     return self._move(eef, eef, grip)
-            elif np.linalg.norm(target() - eef) > reached and self.held < PHASE_STEPS:
+            elif self.held < PHASE_STEPS and np.linalg.norm((goal := target()) - eef) > reached:
                 self.held += 1
-                return self._move(eef, target(), grip)
+                return self._move(eef, goal, grip)
             if self.phase == len(self.phases) - 1:
                 return self._move(eef, eef, grip)
             self.phase, self.held = self.phase + 1, 0
@@ -171,10 +176,9 @@ class LiberoExpertEnv:
     def _extent(self) -> tuple[np.ndarray, np.ndarray]:
         """The world-frame bounding box of the object's collision geometry now."""
         model, data = self._inner.sim.model._model, self._inner.sim.data._data
-        corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8, 3)
         points = [
             data.geom_xpos[g]
-            + (model.geom_aabb[g][:3] + corners * model.geom_aabb[g][3:]) @ data.geom_xmat[g].reshape(3, 3).T
+            + (model.geom_aabb[g][:3] + CORNERS * model.geom_aabb[g][3:]) @ data.geom_xmat[g].reshape(3, 3).T
             for g in self._geoms
         ]
         points = np.concatenate(points)
