@@ -33,8 +33,11 @@ from lerobot_patchwam.sim.libero import CAMERAS, SUITES, missing_assets, step_co
 STATE_DIM, ACTION_DIM = 8, 7
 
 
-def tiny_libero_dataset(root: Path, episodes: int = 2, length: int = 24) -> Path:
-    """Random frames with the features LeRobot's LIBERO env gives a policy."""
+def tiny_libero_dataset(
+    root: Path, episodes: int = 2, length: int = 24, tasks: tuple[str, ...] = ("put the bowl on the plate",)
+) -> Path:
+    """Random frames with the features LeRobot's LIBERO env gives a policy: ``episodes`` episodes of
+    ``length`` frames for each instruction of ``tasks``."""
     rng = np.random.default_rng(0)
     features = {
         k: {"dtype": "image", "shape": (64, 64, 3), "names": ["height", "width", "channel"]} for k in CAMERAS
@@ -42,19 +45,19 @@ def tiny_libero_dataset(root: Path, episodes: int = 2, length: int = 24) -> Path
     features["observation.state"] = {"dtype": "float32", "shape": (STATE_DIM,), "names": None}
     features["action"] = {"dtype": "float32", "shape": (ACTION_DIM,), "names": None}
 
-    def episode():
+    def episode(task: str):
         return [
             {
                 **{k: rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for k in CAMERAS},
                 "observation.state": rng.standard_normal(STATE_DIM).astype(np.float32),
                 "action": rng.uniform(-1, 1, ACTION_DIM).astype(np.float32),
-                "task": "put the bowl on the plate",
+                "task": task,
             }
             for _ in range(length)
         ]
 
     with atomic_dataset("local/libero_tiny", root, fps=20, features=features, overwrite=True) as ds:
-        write_episodes(ds, (episode() for _ in range(episodes)))
+        write_episodes(ds, (episode(task) for task in tasks for _ in range(episodes)))
     return root
 
 

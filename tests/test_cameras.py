@@ -1,12 +1,15 @@
 """Several cameras in the simulators: a wrist view recorded beside the scene as LeRobot names
 multi-camera data, rendered alike at evaluation, composed by PatchWAM and by the codec fit."""
 
+import argparse
+
 import numpy as np
 import pytest
 import torch
 from helpers import cli, tiny_train_args
 
-from lerobot_patchwam.commands.fit_codec import dataset_frames
+from benchmarks.libero_smoke import tiny_libero_dataset
+from lerobot_patchwam.commands.fit_codec import camera_layout_arg, dataset_frames
 from lerobot_patchwam.data.reading import open_dataset
 from lerobot_patchwam.sim.envs import PatchWAMFetchEnvConfig, PatchWAMMetaworldEnvConfig
 from lerobot_patchwam.sim.rendering import NamedCameras, parse_cameras
@@ -57,6 +60,26 @@ def test_metaworld_renders_the_scene_as_lerobot_does_and_the_gripper_view_beside
         b, *_ = two.step(np.array([0.0, 0.0, 1.0, 0.0], dtype=np.float32))
     assert np.abs(b["pixels"]["gripperPOV"].astype(int) - before).mean() > 1
     one.close(), two.close()
+
+
+def test_the_codec_fits_frames_composed_in_the_policys_camera_layout(tmp_path):
+    data = tiny_libero_dataset(tmp_path / "data", episodes=1, length=3)
+    ds = open_dataset(data)
+    image, image2 = ds.meta.camera_keys
+    # LIBERO's layout in the paper: the agent view beside the wrist view, each at full size
+    frames = dataset_frames(data, image_size=(64, 128), camera_layout=[[image, image2]])
+    assert frames.shape == (3, 3, 64, 128)
+    assert torch.equal(frames[0, :, :, :64], ds[0][image]) and torch.equal(
+        frames[0, :, :, 64:], ds[0][image2]
+    )
+    # by default the first camera over the others
+    assert dataset_frames(data, image_size=(64, 32)).shape == (3, 3, 64, 32)
+    with pytest.raises(ValueError, match="does not place each of the dataset's cameras"):
+        dataset_frames(data, image_size=(64, 64), camera_layout=[[image]])
+    assert camera_layout_arg('[["a", "b"]]') == [["a", "b"]]
+    for bad in ('["a", "b"]', "[[]]", "[[1]]", "not json"):
+        with pytest.raises(argparse.ArgumentTypeError, match="is not a camera layout"):
+            camera_layout_arg(bad)
 
 
 @pytest.mark.slow

@@ -7,11 +7,17 @@ the model; this command reads a dataset's frames, fits it, and writes its folder
 dataset of several cameras is fitted on its frames composed as the policy composes them:
 
     patchwam-fit-codec --dataset-root data/pick-2cam --output data/pick-2cam-codec --image-size 96 64 --row-heights 64 32
+
+or in another layout of the policy's (``--policy.camera_layout``), e.g. LIBERO's two views side by side:
+
+    patchwam-fit-codec --dataset-root data/libero --output data/libero-codec --image-size 64 128 \
+        --camera-layout '[["observation.images.image", "observation.images.image2"]]'
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from pathlib import Path
 
@@ -32,11 +38,13 @@ def dataset_frames(
     max_frames: int = 4096,
     image_size: tuple[int, int] | None = None,
     row_heights: list[int] | None = None,
+    camera_layout: list[list[str]] | None = None,
 ) -> Tensor:
     """Up to ``max_frames`` frames, evenly spaced, of a local LeRobotDataset: of ``image_key``, or
-    of its one camera, or, for several cameras, composed as the policy composes them (the paper's
-    layout: the first camera on top, the others side by side below; ``image_size``, the policy's,
-    defaults to the first camera's size, and ``row_heights`` to equal rows)."""
+    of its one camera, or, for several cameras, composed as the policy composes them (in
+    ``camera_layout``, default the paper's: the first camera on top, the others side by side below;
+    ``image_size``, the policy's, defaults to the first camera's size, and ``row_heights`` to equal
+    rows)."""
     dataset = open_dataset(root, "local/frames")
     cameras = dataset.meta.camera_keys
     if not cameras:
@@ -50,7 +58,12 @@ def dataset_frames(
     if len(keys) == 1:
         return frames[keys[0]]
     size = tuple(image_size) if image_size else tuple(frames[keys[0]].shape[-2:])
-    layout = default_camera_layout(keys)
+    layout = camera_layout or default_camera_layout(keys)
+    if sorted(k for row in layout for k in row) != sorted(keys):
+        raise ValueError(
+            f"The camera layout {layout} does not place each of the dataset's cameras {keys} once: "
+            "name every camera in exactly one row."
+        )
     return compose_cameras(frames, layout, size, row_heights)
 
 
@@ -63,16 +76,34 @@ def fit_codec(
     overwrite: bool = False,
     image_size: tuple[int, int] | None = None,
     row_heights: list[int] | None = None,
+    camera_layout: list[list[str]] | None = None,
 ) -> dict:
     """Fit a :class:`PCAPatchCodec` to a dataset's frames (composed, for several cameras: see
     :func:`dataset_frames`) and save it to ``output`` (atomically)."""
-    frames = dataset_frames(Path(root), image_key, image_size=image_size, row_heights=row_heights)
+    frames = dataset_frames(
+        Path(root), image_key, image_size=image_size, row_heights=row_heights, camera_layout=camera_layout
+    )
     codec = PCAPatchCodec.fit(frames, patch_size, token_dim)
     grid = (frames.shape[-2] // patch_size, frames.shape[-1] // patch_size)
     reconstruction_psnr = psnr(codec.decode(codec.encode(frames), grid), frames).mean().item()
     with atomic_folder(output, overwrite) as staging:
         codec.save_pretrained(staging)
     return {"frames": len(frames), "token_dim": token_dim, "reconstruction_psnr": reconstruction_psnr}
+
+
+def camera_layout_arg(text: str) -> list[list[str]]:
+    """``--camera-layout``'s JSON: a list of rows, each a list of camera keys."""
+    try:
+        layout = json.loads(text)
+    except ValueError:
+        layout = None
+    rows_ok = isinstance(layout, list) and layout and all(isinstance(r, list) and r for r in layout)
+    if not (rows_ok and all(isinstance(k, str) for r in layout for k in r)):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a camera layout: give rows of camera keys as JSON, for example "
+            '\'[["observation.images.image", "observation.images.image2"]]\'.'
+        )
+    return layout
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -97,6 +128,12 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="height of each camera row of the composed frame: the policy's `camera_row_heights`",
     )
+    p.add_argument(
+        "--camera-layout",
+        type=camera_layout_arg,
+        default=None,
+        help="rows of camera keys, as JSON: the policy's `camera_layout` (default: the first camera over the others)",
+    )
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
     try:
@@ -109,6 +146,7 @@ def main(argv: list[str] | None = None) -> None:
             args.overwrite,
             args.image_size,
             args.row_heights,
+            args.camera_layout,
         )
     except (FileExistsError, ValueError) as err:
         p.error(str(err))
