@@ -21,6 +21,17 @@ no tuning) for an episode length of the task's longest demonstration plus 50%
 every such mark, for a learning curve against wall clock (on the first ``--curve-eval-episodes`` of
 those seeds: PatchWAM's evaluation costs several times ACT's).
 
+An entry of ``--tasks`` that names a set of tasks, such as ``libero_object``, is one dataset and one
+policy per model and seed for all its tasks, evaluated on each. LIBERO runs in its own environment
+(``make libero``) with LeRobot's ``libero`` env: both views recorded (agent and wrist), PatchWAM
+composing them side by side as the paper does on LIBERO, ACT and Diffusion Policy taking them as two
+cameras, each episode's scene drawn by LIBERO's placement sampler from its seed (the recordings' seeds
+start at 0, the table's at 7000), for LeRobot's step limit of the suite; the zero action is not run
+there (``harness/evaluation.zero_action``):
+
+    MUJOCO_GL=egl OMP_NUM_THREADS=1 .venv-libero/bin/python -m benchmarks.policy_comparison \
+        --tasks libero_object --output outputs/policy_comparison_libero --settings SWEEP_JSON
+
 ``--multitask`` records all of MT10 into one dataset, trains one PatchWAM per seed and one ACT on
 it, evaluates each on every MT10 task, and evaluates PatchWAM a second time with every episode given
 the next MT10 task's instruction (``--env.task_description_override``): how much success depends on
@@ -56,8 +67,9 @@ from argparse import Namespace
 from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
-from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
-from lerobot_patchwam.sim.tasks import MT10_TASKS
+from lerobot_patchwam.sim.libero import require_libero
+from lerobot_patchwam.sim.record import longest_demonstrations, record
+from lerobot_patchwam.sim.tasks import MT10_TASKS, is_libero, resolve_tasks
 
 from .harness.comparison_report import (
     finish,
@@ -74,6 +86,7 @@ from .harness.peers import (
     description,
     difficulty,
     env_type,
+    episode_length,
     parse_flags,
     patchwam_frame,
     tuned_flags,
@@ -94,7 +107,7 @@ PARTNER = {
 
 def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> list[dict]:
     """Train one model, evaluate its final (and curve) checkpoints on each task -> result rows."""
-    training = train(model, data, codec, run_dir, seed, args)
+    training = train(model, data, codec, run_dir, seed, args, task=eval_tasks[0])
     longest = longest_demonstrations(data)
     rows = []
     for i, task in enumerate(eval_tasks):
@@ -102,7 +115,7 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
             task=task,
             env_type=env_type(task),
             image_size=args.image_size,
-            episode_length=evaluation_episode_length(longest[description(task)]),
+            episode_length=episode_length(task, longest[description(task)]),
             cameras=args.cameras,
         )
         conditions = {"own": ()}
@@ -155,6 +168,29 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
                 }
             )
     return rows
+
+
+def task_groups(names: list[str]) -> list[tuple[str, list[str]]]:
+    """Each ``--tasks`` entry and the tasks it names (``sim.tasks.resolve_tasks``): a task alone, or
+    a set (``libero_object``) whose tasks one policy learns together. LIBERO runs in its own
+    environment (``make libero``), MetaWorld and Fetch in the project's: one comparison holds one or
+    the other."""
+    try:
+        groups = [(name.replace("/", "-"), resolve_tasks(name)) for name in names]
+    except ValueError as e:
+        raise SystemExit(f"--tasks: {e}") from None
+    kinds = {is_libero(t) for _, tasks in groups for t in tasks}
+    if len(kinds) > 1:
+        raise SystemExit(
+            "--tasks mixes LIBERO with MetaWorld or Fetch: LIBERO runs in its own environment "
+            "(.venv-libero), the others in .venv. Compare them in two runs with two --output folders."
+        )
+    if True in kinds:
+        try:
+            require_libero("benchmarks.policy_comparison")
+        except ValueError as e:
+            raise SystemExit(f"--tasks: {e}") from None
+    return groups
 
 
 def main(argv: list[str] | None = None):
@@ -264,8 +300,9 @@ def main(argv: list[str] | None = None):
         write_results(out, finished_rows(out), args)
         print((out / "results.md").read_text())
         return
-    # one dataset (and codec) per task, or one of all MT10 for --multitask
-    groups = [("mt10", list(MT10_TASKS))] if args.multitask else [(t, [t]) for t in args.tasks]
+    # one dataset (and codec) per --tasks entry (a set such as libero_object: one policy for its
+    # tasks, evaluated on each), or one of all MT10 for --multitask
+    groups = [("mt10", list(MT10_TASKS))] if args.multitask else task_groups(args.tasks)
     for name, tasks in groups:
         data, codec = out / "data" / name, out / "codec" / name
         if not data.exists():
@@ -278,8 +315,16 @@ def main(argv: list[str] | None = None):
                 cameras=args.cameras,
             )
         if not codec.exists():
-            size, rows = patchwam_frame(args.image_size, args.cameras)
-            fit_codec(data, codec, args.patch_size, args.token_dim, image_size=size, row_heights=rows)
+            frame = patchwam_frame(args.image_size, args.cameras, tasks[0])
+            fit_codec(
+                data,
+                codec,
+                args.patch_size,
+                args.token_dim,
+                image_size=frame.size,
+                row_heights=frame.row_heights,
+                camera_layout=frame.layout,
+            )
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else args.peer_seeds or args.seeds:
                 run_dir = run_dir_of(out, name, model, seed)

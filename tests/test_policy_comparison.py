@@ -14,7 +14,9 @@ from safetensors.torch import save_file
 from benchmarks import policy_comparison
 from benchmarks.harness import comparison_report, evaluation, stats, timing, training
 from benchmarks.harness.training import train_for
+from benchmarks.libero_smoke import tiny_libero_dataset
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
+from lerobot_patchwam.sim.tasks import resolve_tasks
 
 # A stand-in for lerobot-train: a checkpoint every 0.2 s (written, then `last` pointed at it), forever.
 FAKE_TRAIN = """
@@ -81,6 +83,7 @@ class FakeCLIs:
 
     def __init__(self):
         self.trained, self.evaluated, self.codecs, self.zero = [], [], [], []
+        self.composed = []  # each codec's frame: size, row heights, camera layout
 
     def zero_action(self, task, image_size, episodes, start_seed, episode_length):
         self.zero.append((task, image_size, episodes, start_seed, episode_length))
@@ -127,6 +130,7 @@ def run_comparison(argv, monkeypatch, fake):
         "fit_codec",
         lambda data, codec, patch_size, token_dim, **composed: (
             fake.codecs.append((codec.name, patch_size, token_dim)),
+            fake.composed.append(composed),
             codec.mkdir(parents=True),
         ),
     )
@@ -419,6 +423,69 @@ def test_every_model_runs_the_sweeps_choice_on_every_seed_and_the_differences_ha
     sweep.write_text(json.dumps({"chosen": {}}))
     with pytest.raises(SystemExit, match="chosen no setting yet"):
         run_comparison(argv, monkeypatch, fake)
+
+
+@pytest.mark.slow
+def test_a_libero_suite_trains_one_policy_per_model_and_evaluates_each_task_in_lerobots_libero_env(
+    tmp_path, monkeypatch
+):
+    # LIBERO-Object's ten tasks stood in for (hf-libero lives in .venv-libero): instructions, a dataset
+    # of its two views, and the CLIs
+    said = {t: f"pick up object {t[-1]} and place it in the basket" for t in resolve_tasks("libero_object")}
+    monkeypatch.setattr(policy_comparison, "description", said.__getitem__)
+    monkeypatch.setattr(policy_comparison, "require_libero", lambda command: None)
+    recorded = []
+    monkeypatch.setattr(
+        policy_comparison,
+        "record",
+        lambda tasks, data, *a, **k: (
+            recorded.append(tasks),
+            tiny_libero_dataset(data, 1, 6, tuple(said[t] for t in tasks)),
+        ),
+    )
+    fake = FakeCLIs()
+    argv = ["--output", str(tmp_path), "--tasks", "libero_object", "--seeds", "0", "--eval-episodes", "2"]
+    run_comparison([*argv, "--image-size", "32", "--budget-minutes", "0.5"], monkeypatch, fake)
+    assert recorded == [list(said)]  # one dataset of the suite's ten tasks
+    # one training per model, on it; PatchWAM composes the two views side by side, as the paper on LIBERO
+    assert len(fake.trained) == 3
+    assert all(f"--dataset.root={tmp_path / 'data' / 'libero_object'}" in a for a, _, _ in fake.trained)
+    (patchwam,) = [a for a, _, _ in fake.trained if any(x.startswith("--config_path=") for x in a)]
+    layout = [["observation.images.image", "observation.images.image2"]]
+    assert "--policy.image_size=[32,64]" in patchwam
+    assert f"--policy.camera_layout={json.dumps(layout, separators=(',', ':'))}" in patchwam
+    assert fake.composed == [{"image_size": [32, 64], "row_heights": None, "camera_layout": layout}]
+    # each task evaluated on its own in LeRobot's libero env, scenes drawn from the seeds, 280 steps
+    for i, task in enumerate(said):
+        mine = [e for e in fake.evaluated if e.get("env.task_ids") == f"[{i}]"]
+        assert len(mine) == 6  # 3 models x the 2 checkpoints
+        assert {
+            (e["env.type"], e["env.task"], e["env.init_states"], e["env.episode_length"]) for e in mine
+        } == {("libero", "libero_object", "false", "280")}
+        assert not any("env.outcomes_path" in e for e in mine)
+    result = json.loads((tmp_path / "results.json").read_text())
+    assert len(result["rows"]) == 30 and {r["difficulty"] for r in result["rows"]} == {"libero_object"}
+    assert (tmp_path / "runs" / "libero_object" / "ACT_seed0" / "eval_libero_object-3_own_200").is_dir()
+    # the zero action is not run on LIBERO, and the table says so
+    assert fake.zero == [] and set(result["zero_action"].values()) == {None}
+    assert "| libero_object/3 | 280 | not measured" in (tmp_path / "results.md").read_text()
+    # LIBERO and MetaWorld live in two environments: one comparison holds one of them
+    with pytest.raises(SystemExit, match="mixes LIBERO"):
+        policy_comparison.main(["--output", str(tmp_path / "mixed"), "--tasks", "libero_object", "reach-v3"])
+
+
+def test_a_libero_comparison_outside_liberos_environment_says_where_to_run_it(tmp_path):
+    try:
+        import libero.libero  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("LIBERO is installed in this environment")
+    with pytest.raises(
+        SystemExit, match=r"make libero.*\.venv-libero/bin/python -m benchmarks.policy_comparison"
+    ):
+        policy_comparison.main(["--output", str(tmp_path), "--tasks", "libero_object"])
+    assert not (tmp_path / "data").exists()  # refused before anything was recorded
 
 
 def test_the_bootstrap_interval_widens_with_the_spread_between_training_seeds():

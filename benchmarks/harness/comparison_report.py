@@ -274,10 +274,7 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
         "",
         "| task | episode length | zero action |",
         "|---|---|---|",
-        *(
-            f"| {t} | {lengths[t]} | {percent(p, *wilson_interval(p * args.eval_episodes, args.eval_episodes))} |"
-            for t, p in floor.items()
-        ),
+        *(f"| {t} | {lengths[t]} | {zero_cell(p, args.eval_episodes)} |" for t, p in floor.items()),
     ]
     if args.multitask:
         lines += [
@@ -321,6 +318,12 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
     (out / "results.md").write_text("\n".join(lines) + "\n")
     if any(len(r["curve"]) > 1 for r in rows):
         plot(out / "learning_curves.png", rows)
+
+
+def zero_cell(rate: float | None, episodes: int) -> str:
+    if rate is None:  # LIBERO (``evaluation.zero_action``)
+        return "not measured (the arm holds still; no task starts done)"
+    return percent(rate, *wilson_interval(rate * episodes, episodes))
 
 
 def told_task_lines(rows: list[dict]) -> list[str]:

@@ -15,6 +15,7 @@ from lerobot_patchwam.commands.runner import eval_command
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.sim.baselines import zero_action_success
 from lerobot_patchwam.sim.outcomes import read_outcomes
+from lerobot_patchwam.sim.tasks import is_libero
 
 EVAL_BLOCK = 10  # episodes per lerobot-eval call; block k runs seeds 1000 + 10k onwards
 OUTCOMES = "outcomes.jsonl"  # each episode's grasp and lift, written by the env (sim/outcomes.py)
@@ -61,7 +62,8 @@ def evaluate(
 def eval_dir(run_dir: Path, task: str, instruction: str, updates: int) -> Path:
     """Where a checkpoint's evaluation on one task under one instruction condition is kept."""
     condition = re.sub(r"[^\w-]+", "_", instruction)  # "halfway, partner's" -> "halfway_partner_s"
-    return run_dir / f"eval_{task}_{condition}_{updates}"
+    name = task.replace("/", "-")  # libero_object/3 -> libero_object-3
+    return run_dir / f"eval_{name}_{condition}_{updates}"
 
 
 def block_infos(eval_dir: Path, episodes: int) -> list[dict] | None:
@@ -115,9 +117,14 @@ def evaluated(
     return s
 
 
-def zero_action(out: Path, task: str, episode_length: int, args) -> float:
+def zero_action(out: Path, task: str, episode_length: int, args) -> float | None:
     """The zero action's success on the comparison's evaluation seeds and episode length (the floor a
-    success rate is read against), computed once and kept under ``out/zero_action``."""
+    success rate is read against), computed once and kept under ``out/zero_action``. None on LIBERO,
+    not measured: there the zero action holds the arm still and no task starts done, and its
+    episodes would run to the step limit (280 on LIBERO-Object: a quarter of an hour of simulation
+    for 20 episodes of one task)."""
+    if is_libero(task):
+        return None
     done = out / "zero_action" / f"{task}_{args.eval_seed}_{args.eval_episodes}x{episode_length}.json"
     if not done.exists():
         rate = zero_action_success(task, args.image_size, args.eval_episodes, args.eval_seed, episode_length)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
@@ -16,7 +17,9 @@ import lerobot_patchwam  # noqa: F401  (registers the policy types)
 from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
-from lerobot_patchwam.sim.tasks import FETCH_TASKS
+from lerobot_patchwam.sim.libero import CAMERAS as LIBERO_CAMERAS
+from lerobot_patchwam.sim.record import evaluation_episode_length
+from lerobot_patchwam.sim.tasks import FETCH_TASKS, is_libero, task_spec
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -79,21 +82,38 @@ MAX_STEPS = 10_000_000  # "train until stopped"; LeRobot's schedules then see a 
 
 
 def difficulty(task: str) -> str:
+    if is_libero(task):
+        return task.split("/")[0]  # the suite
     if task in FETCH_TASKS:
         return "fetch"
     return next((g for g, tasks in DIFFICULTY_TO_TASKS.items() if task in tasks), "-")
 
 
 def env_type(task: str) -> str:
+    if is_libero(task):
+        return "libero"  # LeRobot's own
     return "patchwam_fetch" if task in FETCH_TASKS else "patchwam_metaworld"
 
 
 def description(task: str) -> str:
+    if is_libero(task):
+        from lerobot_patchwam.sim.libero import task_description
+
+        return task_description(task)
     if task in FETCH_TASKS:
         from lerobot_patchwam.sim.fetch import DESCRIPTIONS
 
         return DESCRIPTIONS[task]
     return TASK_DESCRIPTIONS[task]
+
+
+def episode_length(task: str, longest_demonstration: int) -> int:
+    """An evaluation episode's step limit: the task's longest demonstration plus 50%
+    (``evaluation_episode_length``), on LIBERO its suite's limit in LeRobot's env (280 steps for
+    LIBERO-Object, which its longest scripted demonstrations nearly fill)."""
+    if is_libero(task):
+        return task_spec(task).max_steps
+    return evaluation_episode_length(longest_demonstration)
 
 
 def parse_flags(flags: list[str]) -> dict[str, dict[str, str]]:
@@ -132,22 +152,47 @@ def tuned_flags(sweep_json: Path, budget_minutes: float) -> dict[str, dict[str, 
     return out
 
 
-def patchwam_frame(image_size: int, cameras: str = "") -> tuple[list[int], list[int] | None]:
+class Frame(NamedTuple):
+    """PatchWAM's composed image: its size, its rows' heights and its camera layout (None: the
+    policy's defaults)."""
+
+    size: list[int]
+    row_heights: list[int] | None = None
+    layout: list[list[str]] | None = None
+
+
+def patchwam_frame(image_size: int, cameras: str = "", task: str = "") -> Frame:
     """PatchWAM's composed image for the recorded cameras (``--cameras``): the square frame, or
     with several cameras the paper's layout, the first at full size over the others side by side at
-    half height (64: a 64 x 64 scene over a 32 x 64 wrist view); (``image_size``, row heights)."""
+    half height (64: a 64 x 64 scene over a 32 x 64 wrist view); on LIBERO, whose recordings hold
+    the agent and wrist views, the paper's LIBERO layout, the two side by side at full size."""
+    if is_libero(task):
+        return Frame([image_size, 2 * image_size], layout=[list(LIBERO_CAMERAS)])
     if len([c for c in cameras.split(",") if c.strip()]) <= 1:
-        return [image_size, image_size], None
-    return [image_size + image_size // 2, image_size], [image_size, image_size // 2]
+        return Frame([image_size, image_size])
+    return Frame([image_size + image_size // 2, image_size], [image_size, image_size // 2])
+
+
+def compact(value) -> str:
+    """A list as a ``lerobot-train`` flag's value: JSON without spaces."""
+    return json.dumps(value, separators=(",", ":"))
 
 
 def train_command(
-    model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, args, pretrained: Path | None = None
+    model: str,
+    data: Path,
+    codec: Path | None,
+    run_dir: Path,
+    seed: int,
+    args,
+    pretrained: Path | None = None,
+    task: str = "",
 ) -> list[str]:
     """``lerobot-train`` flags of one model (a dict, so that ``--peer-flags`` replaces a default).
 
     ``pretrained``: fine-tune that checkpoint (``--policy.path``), its policy fields and PatchWAM's
-    codec kept; ``codec`` is then unused."""
+    codec kept; ``codec`` is then unused. ``task``: one of the dataset's tasks (its env decides
+    PatchWAM's camera layout, ``patchwam_frame``)."""
     flags: dict[str, str] = {}
     policy_type = POLICY_TYPES[model]
     if pretrained is not None:
@@ -155,9 +200,10 @@ def train_command(
         flags |= {"policy.device": "cpu", "policy.push_to_hub": "false", "log_freq": "50"}
     elif model == "PatchWAM":
         flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
-        size, rows = patchwam_frame(args.image_size, getattr(args, "cameras", ""))
-        flags |= {"policy.image_size": json.dumps(size).replace(" ", "")}
-        flags |= {"policy.camera_row_heights": json.dumps(rows).replace(" ", "")} if rows else {}
+        frame = patchwam_frame(args.image_size, getattr(args, "cameras", ""), task)
+        flags |= {"policy.image_size": compact(frame.size)}
+        flags |= {"policy.camera_row_heights": compact(frame.row_heights)} if frame.row_heights else {}
+        flags |= {"policy.camera_layout": compact(frame.layout)} if frame.layout else {}
     else:
         _, fields = PEERS[model]
         flags |= {"policy.type": policy_type, **{f"policy.{k}": str(v) for k, v in fields.items()}}

@@ -114,10 +114,17 @@ def saved_parameters(ckpt: Path) -> int:
 
 
 def train(
-    model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, args, pretrained: Path | None = None
+    model: str,
+    data: Path,
+    codec: Path | None,
+    run_dir: Path,
+    seed: int,
+    args,
+    pretrained: Path | None = None,
+    task: str = "",
 ) -> dict:
     """Train once for the budget (or read back the finished training) -> ``training.json``;
-    ``pretrained``: fine-tune that checkpoint (``harness.peers.train_command``)."""
+    ``pretrained``, ``task``: as ``harness.peers.train_command``'s."""
     done = run_dir / "training.json"
     if done.exists():
         return json.loads(done.read_text())
@@ -126,7 +133,7 @@ def train(
     every = 60 * args.eval_every_minutes if args.eval_every_minutes else None
     marks = tuple(every * k for k in range(1, math.ceil(budget_s / every))) if every else ()
     print(f"Training {model} (seed {seed}) on {data.name} for {args.budget_minutes} min", flush=True)
-    command = train_command(model, data, codec, run_dir, seed, args, pretrained)
+    command = train_command(model, data, codec, run_dir, seed, args, pretrained, task)
     result = train_for(
         command,
         run_dir / "train.log",

@@ -64,14 +64,27 @@ def eval_command(
     ``n_episodes`` in batches of ``batch_size`` (default: all in one), seeds ``seed``, +1, ..., square
     ``image_size`` frames, synchronous envs on the CPU; ``outcomes_path``: where the env writes each
     episode's grasp and lift (``--env.outcomes_path``); ``cameras``: the env's cameras
-    (``--env.cameras``, default its one)."""
-    outcomes = [f"--env.outcomes_path={outcomes_path}"] if outcomes_path else []
-    outcomes += [f"--env.cameras={cameras}"] if cameras else []
+    (``--env.cameras``, default its one).
+
+    On LeRobot's ``libero`` env (``task`` ``SUITE/N``) the scene of each episode is drawn by LIBERO's
+    placement sampler from its seed (``--env.init_states=false``), as the recorder draws its scenes:
+    LeRobot ties LIBERO's 50 fixed initial states to an env's index in its batch, not to the seed, so
+    every call would replay the same first states and no range of them could be kept apart for a
+    table."""
+    if env_type == "libero":
+        from ..sim.libero_expert import parse_task
+
+        suite, task_id = parse_task(task)
+        env = ["--env.task=" + suite, f"--env.task_ids=[{task_id}]", "--env.init_states=false"]
+    else:
+        env = [f"--env.task={task}"]
+        env += [f"--env.outcomes_path={outcomes_path}"] if outcomes_path else []
+        env += [f"--env.cameras={cameras}"] if cameras else []
     return [
         bin_path("lerobot-eval"),
         f"--policy.path={checkpoint}",
         f"--env.type={env_type}",
-        f"--env.task={task}",
+        *env,
         f"--env.observation_height={image_size}",
         f"--env.observation_width={image_size}",
         f"--env.episode_length={episode_length}",
@@ -81,5 +94,4 @@ def eval_command(
         f"--seed={seed}",
         "--policy.device=cpu",
         f"--output_dir={output_dir}",
-        *outcomes,
     ]

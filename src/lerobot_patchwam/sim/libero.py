@@ -94,6 +94,29 @@ def referenced_files(xml: Path) -> list[Path]:
     return files
 
 
+def require_libero(command: str) -> None:
+    """Raise naming the fix where LIBERO is not installed in this environment: ``command``, the
+    module to run in LIBERO's own (``python -m COMMAND``)."""
+    try:
+        import libero.libero  # noqa: F401
+    except ImportError as err:
+        raise ValueError(
+            f"LIBERO is not installed in this environment ({err}). Build its own with `make libero` "
+            f"and run there: .venv-libero/bin/python -m {command} ..."
+        ) from None
+
+
+def task_description(task: str) -> str:
+    """The instruction of LIBERO task ``SUITE/N`` (its BDDL file's language), as LeRobot's ``libero``
+    env gives it to a policy and the recorder stores it."""
+    from lerobot.envs.libero import _get_suite
+
+    from .libero_expert import parse_task
+
+    suite, task_id = parse_task(task)
+    return _get_suite(suite).get_task(task_id).language
+
+
 def step_cost(suite: str = "libero_object", size: int = 128, steps: int = 20) -> dict[str, float]:
     """Seconds for a reset and for one control step (physics at 20 Hz control and the render of the
     agent and wrist views at ``size`` x ``size``) of LeRobot's LIBERO env, on the suite's first

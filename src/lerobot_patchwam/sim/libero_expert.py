@@ -28,7 +28,7 @@ import re
 import numpy as np
 from lerobot.utils.constants import OBS_IMAGES, OBS_STATE
 
-from .libero import SUITES
+from .libero import SUITES, require_libero
 
 SUITE_TASKS = dict.fromkeys(SUITES, 10)  # every suite of the paper's Table 1 has ten tasks
 EXPERT_SUITES = ("libero_object",)  # the suites the scripted expert solves
@@ -85,13 +85,8 @@ class LiberoExpertEnv:
             raise ValueError(
                 "LIBERO records its two views (agent and wrist) always; --cameras is not for it."
             )
-        try:
-            from lerobot.envs.libero import LiberoEnv, _get_suite
-        except ImportError as err:
-            raise ValueError(
-                f"LIBERO is not installed in this environment ({err}). Build its own with `make libero` and "
-                "record there: .venv-libero/bin/python -m lerobot_patchwam.commands.record --task ..."
-            ) from None
+        require_libero("lerobot_patchwam.commands.record")
+        from lerobot.envs.libero import LiberoEnv, _get_suite
 
         suite, task_id = parse_task(task)
         if suite not in EXPERT_SUITES:
