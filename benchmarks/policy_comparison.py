@@ -316,15 +316,7 @@ def main(argv: list[str] | None = None):
             )
         if not codec.exists():
             frame = patchwam_frame(args.image_size, args.cameras, tasks[0])
-            fit_codec(
-                data,
-                codec,
-                args.patch_size,
-                args.token_dim,
-                image_size=frame.size,
-                row_heights=frame.row_heights,
-                camera_layout=frame.layout,
-            )
+            fit_codec(data, codec, args.patch_size, args.token_dim, **frame._asdict())
         for model in args.models:
             for seed in args.seeds if model == "PatchWAM" else args.peer_seeds or args.seeds:
                 run_dir = run_dir_of(out, name, model, seed)

@@ -154,11 +154,11 @@ def tuned_flags(sweep_json: Path, budget_minutes: float) -> dict[str, dict[str, 
 
 class Frame(NamedTuple):
     """PatchWAM's composed image: its size, its rows' heights and its camera layout (None: the
-    policy's defaults)."""
+    policy's defaults), named as ``fit_codec`` takes them."""
 
-    size: list[int]
+    image_size: list[int]
     row_heights: list[int] | None = None
-    layout: list[list[str]] | None = None
+    camera_layout: list[list[str]] | None = None
 
 
 def patchwam_frame(image_size: int, cameras: str = "", task: str = "") -> Frame:
@@ -167,7 +167,7 @@ def patchwam_frame(image_size: int, cameras: str = "", task: str = "") -> Frame:
     half height (64: a 64 x 64 scene over a 32 x 64 wrist view); on LIBERO, whose recordings hold
     the agent and wrist views, the paper's LIBERO layout, the two side by side at full size."""
     if is_libero(task):
-        return Frame([image_size, 2 * image_size], layout=[list(LIBERO_CAMERAS)])
+        return Frame([image_size, 2 * image_size], camera_layout=[list(LIBERO_CAMERAS)])
     if len([c for c in cameras.split(",") if c.strip()]) <= 1:
         return Frame([image_size, image_size])
     return Frame([image_size + image_size // 2, image_size], [image_size, image_size // 2])
@@ -201,9 +201,9 @@ def train_command(
     elif model == "PatchWAM":
         flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
         frame = patchwam_frame(args.image_size, getattr(args, "cameras", ""), task)
-        flags |= {"policy.image_size": compact(frame.size)}
+        flags |= {"policy.image_size": compact(frame.image_size)}
         flags |= {"policy.camera_row_heights": compact(frame.row_heights)} if frame.row_heights else {}
-        flags |= {"policy.camera_layout": compact(frame.layout)} if frame.layout else {}
+        flags |= {"policy.camera_layout": compact(frame.camera_layout)} if frame.camera_layout else {}
     else:
         _, fields = PEERS[model]
         flags |= {"policy.type": policy_type, **{f"policy.{k}": str(v) for k, v in fields.items()}}

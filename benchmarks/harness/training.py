@@ -113,18 +113,9 @@ def saved_parameters(ckpt: Path) -> int:
         return sum(math.prod(f.get_slice(k).get_shape()) for k in f.keys())  # noqa: SIM118
 
 
-def train(
-    model: str,
-    data: Path,
-    codec: Path | None,
-    run_dir: Path,
-    seed: int,
-    args,
-    pretrained: Path | None = None,
-    task: str = "",
-) -> dict:
+def train(model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, args, **options) -> dict:
     """Train once for the budget (or read back the finished training) -> ``training.json``;
-    ``pretrained``, ``task``: as ``harness.peers.train_command``'s."""
+    ``options``: ``harness.peers.train_command``'s (``pretrained``, ``task``)."""
     done = run_dir / "training.json"
     if done.exists():
         return json.loads(done.read_text())
@@ -133,7 +124,7 @@ def train(
     every = 60 * args.eval_every_minutes if args.eval_every_minutes else None
     marks = tuple(every * k for k in range(1, math.ceil(budget_s / every))) if every else ()
     print(f"Training {model} (seed {seed}) on {data.name} for {args.budget_minutes} min", flush=True)
-    command = train_command(model, data, codec, run_dir, seed, args, pretrained, task)
+    command = train_command(model, data, codec, run_dir, seed, args, **options)
     result = train_for(
         command,
         run_dir / "train.log",
