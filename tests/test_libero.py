@@ -59,6 +59,18 @@ def test_every_suite_runs_a_two_view_patchwam_episode_offline(tmp_path):
     assert config["camera_layout"] == [["observation.images.image", "observation.images.image2"]]
 
 
+@pytest.mark.skipif(not LIBERO_PYTHON.exists(), reason="LIBERO's environment is missing: run `make libero`")
+def test_liberos_environment_runs_lerobots_and_the_packages_commands_with_its_own_python():
+    bin_dir = LIBERO_PYTHON.parent.resolve()
+    for name in ("lerobot-train", "lerobot-eval", "patchwam-record"):
+        assert (bin_dir / name).read_text().splitlines()[0] == f"#!{bin_dir / 'python'}"
+    env = os.environ | {"MUJOCO_GL": "egl"}
+    proc = subprocess.run(
+        [str(bin_dir / "patchwam-record"), "--help"], env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and "--task" in proc.stdout
+
+
 def test_libero_object_names_its_ten_tasks_with_lerobots_libero_sizes():
     assert resolve_tasks("libero_object") == [f"libero_object/{i}" for i in range(10)]
     assert task_spec("libero_object/3") == TaskSpec(state_dim=8, action_dim=7, fps=20, max_steps=280)
