@@ -79,7 +79,7 @@ from .harness.comparison_report import (
     same_protocol,
     write_results,
 )
-from .harness.evaluation import episode_results, eval_dir, evaluated
+from .harness.evaluation import episode_results, eval_dir, evaluated, folder_name
 from .harness.peers import (
     MODELS,
     TASKS,
@@ -176,7 +176,7 @@ def task_groups(names: list[str]) -> list[tuple[str, list[str]]]:
     environment (``make libero``), MetaWorld and Fetch in the project's: one comparison holds one or
     the other."""
     try:
-        groups = [(name.replace("/", "-"), resolve_tasks(name)) for name in names]
+        groups = [(folder_name(name), resolve_tasks(name)) for name in names]
     except ValueError as e:
         raise SystemExit(f"--tasks: {e}") from None
     kinds = {is_libero(t) for _, tasks in groups for t in tasks}

@@ -59,11 +59,15 @@ def evaluate(
     return successes / n_episodes
 
 
+def folder_name(task: str) -> str:
+    """A task's (or a set of tasks') name as one folder's: ``libero_object/3`` -> ``libero_object-3``."""
+    return task.replace("/", "-")
+
+
 def eval_dir(run_dir: Path, task: str, instruction: str, updates: int) -> Path:
     """Where a checkpoint's evaluation on one task under one instruction condition is kept."""
     condition = re.sub(r"[^\w-]+", "_", instruction)  # "halfway, partner's" -> "halfway_partner_s"
-    name = task.replace("/", "-")  # libero_object/3 -> libero_object-3
-    return run_dir / f"eval_{name}_{condition}_{updates}"
+    return run_dir / f"eval_{folder_name(task)}_{condition}_{updates}"
 
 
 def block_infos(eval_dir: Path, episodes: int) -> list[dict] | None:

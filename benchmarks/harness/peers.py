@@ -18,6 +18,7 @@ from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
 from lerobot_patchwam.sim.libero import CAMERAS as LIBERO_CAMERAS
+from lerobot_patchwam.sim.libero_expert import parse_task
 from lerobot_patchwam.sim.record import evaluation_episode_length
 from lerobot_patchwam.sim.tasks import FETCH_TASKS, is_libero, task_spec
 
@@ -83,7 +84,7 @@ MAX_STEPS = 10_000_000  # "train until stopped"; LeRobot's schedules then see a 
 
 def difficulty(task: str) -> str:
     if is_libero(task):
-        return task.split("/")[0]  # the suite
+        return parse_task(task)[0]  # the suite
     if task in FETCH_TASKS:
         return "fetch"
     return next((g for g, tasks in DIFFICULTY_TO_TASKS.items() if task in tasks), "-")
