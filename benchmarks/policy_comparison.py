@@ -90,6 +90,7 @@ from .harness.peers import (
     parse_flags,
     patchwam_frame,
     tuned_flags,
+    upsample_of,
 )
 from .harness.stats import wilson_interval
 from .harness.training import train
@@ -105,16 +106,18 @@ PARTNER = {
 }
 
 
-def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> list[dict]:
-    """Train one model, evaluate its final (and curve) checkpoints on each task -> result rows."""
+def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args, upsample=1) -> list[dict]:
+    """Train one model, evaluate its final (and curve) checkpoints on each task -> result rows;
+    ``upsample``: ``data`` was recorded enlarged by it, and the env shows its frames so."""
     training = train(model, data, codec, run_dir, seed, args, task=eval_tasks[0])
     longest = longest_demonstrations(data)
+    enlarged = (f"--env.upsample={upsample}",) if upsample != 1 else ()
     rows = []
     for i, task in enumerate(eval_tasks):
         env = Namespace(
             task=task,
             env_type=env_type(task),
-            image_size=args.image_size,
+            image_size=args.image_size * upsample,
             episode_length=episode_length(task, longest[description(task)]),
             cameras=args.cameras,
         )
@@ -133,9 +136,8 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args) -> lis
                 last = k == len(training["checkpoints"]) - 1
                 episodes = args.eval_episodes if last else args.curve_eval_episodes or args.eval_episodes
                 model_dir = Path(c["path"]) / "pretrained_model"
-                res = evaluated(
-                    model_dir, eval_dir(run_dir, task, instruction, c["step"]), env, args, episodes, extra
-                )
+                where = eval_dir(run_dir, task, instruction, c["step"])
+                res = evaluated(model_dir, where, env, args, episodes, enlarged + extra)
                 curve.append({"minutes": c["elapsed_s"] / 60, "updates": c["step"], **res})
                 print(
                     f"{model} seed {seed} {task} ({instruction} instruction) update {c['step']}: "
@@ -318,11 +320,24 @@ def main(argv: list[str] | None = None):
             frame = patchwam_frame(args.image_size, args.cameras, tasks[0])
             fit_codec(data, codec, args.patch_size, args.token_dim, **frame._asdict())
         for model in args.models:
+            up = upsample_of(model, args.flags)
+            model_data = data if up == 1 else out / "data" / f"{name}_x{up}"  # the same episodes, enlarged
+            if not model_data.exists():
+                record(
+                    tasks,
+                    model_data,
+                    args.episodes,
+                    args.image_size * up,
+                    action_noise=args.action_noise,
+                    cameras=args.cameras,
+                    upsample=up,
+                )
             for seed in args.seeds if model == "PatchWAM" else args.peer_seeds or args.seeds:
                 run_dir = run_dir_of(out, name, model, seed)
                 if (run_dir / "restored.json").exists():
                     continue  # reported as it was (``restore``)
-                finish(run_dir, run_model(model, seed, data, codec, run_dir, tasks, args.multitask, args))
+                rows = run_model(model, seed, model_data, codec, run_dir, tasks, args.multitask, args, up)
+                finish(run_dir, rows)
                 write_results(out, finished_rows(out), args)
     print((out / "results.md").read_text())
 

@@ -13,7 +13,11 @@ The protocol, fixed before any run (``POINTS``, ``TUNING_TASKS``, ``TUNING_SEED`
   (the axes the comparison's review asked for). The seventh is decided by a rule, the same for
   every model: the two changes that scored best, merged (``combined``; where two set the same
   field, the next best change is taken instead). It runs once the six have been scored on both
-  tasks.
+  tasks. One change, ACT's larger feature map, was declared as
+  ``--policy.replace_final_stride_with_dilation=true``, which LeRobot's ACT cannot build with a
+  ResNet-18 (torchvision's ``BasicBlock`` refuses dilation, pytorch/vision#4801); it runs as the
+  issue's other way to the same end: the frames enlarged to 128x128 (each 64x64 pixel repeated,
+  ``UPSAMPLE``), where the ResNet ends at 4x4, with no more detail than the others see.
 - **The same training for all**: 50 scripted demonstrations a task (action noise 0.1, 64x64
   ``corner2`` frames), one ``lerobot-train`` per setting for ``--budget-minutes`` of wall clock on
   one core (``harness/training.py``), training seed 0. Every model runs its LeRobot optimizer
@@ -61,7 +65,7 @@ from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demon
 
 from .harness.evaluation import episode_results, evaluated
 from .harness.machine import machine, recorded_speeds, same_machine
-from .harness.peers import MODELS, POLICY_TYPES, description
+from .harness.peers import MODELS, POLICY_TYPES, UPSAMPLE, description, upsample_of
 from .harness.training import train
 
 TUNING_TASKS = ("button-press-topdown-v3", "peg-insert-side-v3")  # one easy, one medium
@@ -91,7 +95,8 @@ OPTIMIZER = {
 }
 
 # The declared settings: a base (on top of ``harness/peers.py``: ``PATCHWAM_CONFIG`` and ``PEERS``)
-# and five single changes to it. Keys are ``lerobot-train`` flags without the leading dashes.
+# and five single changes to it. Keys are ``lerobot-train`` flags without the leading dashes, but
+# ``UPSAMPLE`` (``harness/peers.py``): the frames recorded and evaluated at that multiple of the size.
 POINTS: dict[str, dict[str, dict[str, str]]] = {
     "PatchWAM": {
         # the demo's configuration: noisy prefix, K = 5, replanning every 2 actions, fp32, batch 8
@@ -108,7 +113,7 @@ POINTS: dict[str, dict[str, dict[str, str]]] = {
         "lr 3e-4": {"optimizer.lr": "3e-4"},
         "1 action, ensembled": {"policy.n_action_steps": "1", "policy.temporal_ensemble_coeff": "0.01"},
         "5 actions": {"policy.n_action_steps": "5"},
-        "4x4 feature map": {"policy.replace_final_stride_with_dilation": "true"},
+        "4x4 feature map": {UPSAMPLE: "2"},  # 128x128 frames from 64x64 renders (the docstring)
         "batch 32": {"batch_size": "32"},
     },
     "Diffusion Policy": {
@@ -154,6 +159,15 @@ def combined(scores: dict[str, tuple[float, float]], points: dict) -> dict[str, 
     return {"from": [first, second], **points[first], **points[second]}
 
 
+def task_data(out: Path, task: str, args, upsample: int = 1) -> Path:
+    """The task's demonstrations (recorded at the first call): ``data/TASK``, and with ``upsample``
+    the same episodes (the same seeds and noise) at its multiple of the size, ``data/TASK_xN``."""
+    data = out / "data" / (task if upsample == 1 else f"{task}_x{upsample}")
+    if not data.exists():
+        record(task, data, args.episodes, args.image_size * upsample, action_noise=0.1, upsample=upsample)
+    return data
+
+
 def run_dir_of(out: Path, task: str, model: str, point: str) -> Path:
     return out / "runs" / task / model.replace(" ", "_") / point.replace(" ", "_").replace(",", "")
 
@@ -164,9 +178,13 @@ def run_point(model, point, flags, task, data, codec, out, args) -> dict:
     done = run_dir / "run.json"
     if done.exists():
         return json.loads(done.read_text())
+    upsample = upsample_of(model, {POLICY_TYPES[model]: flags})
+    if upsample != 1:  # the same episodes, recorded enlarged
+        data = task_data(out, task, args, upsample)
+    image_size = args.image_size * upsample
     load_before = os.getloadavg()
     train_args = Namespace(
-        image_size=args.image_size,
+        image_size=image_size,
         batch_size=8,
         budget_minutes=args.budget_minutes,
         eval_every_minutes=None,
@@ -177,7 +195,7 @@ def run_point(model, point, flags, task, data, codec, out, args) -> dict:
     env = Namespace(
         task=task,
         env_type="patchwam_metaworld",
-        image_size=args.image_size,
+        image_size=image_size,
         episode_length=evaluation_episode_length(longest_demonstrations(data)[description(task)]),
     )
     final = training["checkpoints"][-1]
@@ -188,6 +206,7 @@ def run_point(model, point, flags, task, data, codec, out, args) -> dict:
         env,
         Namespace(eval_seed=TUNING_SEED),
         args.episodes_eval,
+        extra=(f"--env.upsample={upsample}",) if upsample != 1 else (),
     )
     record_ = {
         "task": task,
@@ -335,11 +354,9 @@ def sweep(out: Path, args) -> None:
     folder's runs were made on another kind of machine."""
     same_machine(gather(out), machine(), str(out))
     for task in args.tasks:
-        data, codec = out / "data" / task, out / "codec" / task
-        if not data.exists():
-            record(task, data, args.episodes, args.image_size, action_noise=0.1)
+        codec = out / "codec" / task
         if not codec.exists():
-            fit_codec(data, codec, patch_size=8, token_dim=48)
+            fit_codec(task_data(out, task, args), codec, patch_size=8, token_dim=48)
     declared = len(next(iter(POINTS.values())))
     for phase in (range(declared), [declared]):  # the combined settings once the declared have run
         for task in args.tasks:

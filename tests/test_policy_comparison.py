@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.envs.metaworld import TASK_DESCRIPTIONS
 from safetensors.torch import save_file
 
@@ -423,6 +424,36 @@ def test_every_model_runs_the_sweeps_choice_on_every_seed_and_the_differences_ha
     sweep.write_text(json.dumps({"chosen": {}}))
     with pytest.raises(SystemExit, match="chosen no setting yet"):
         run_comparison(argv, monkeypatch, fake)
+
+
+@pytest.mark.slow
+def test_a_peer_chosen_with_enlarged_frames_trains_on_the_same_episodes_enlarged_and_is_evaluated_so(
+    tmp_path, monkeypatch
+):
+    sweep = tmp_path / "sweep.json"
+    chosen = {"ACT": {"setting": "4x4 feature map", "score": [1, 1], "flags": {"upsample": "2"}}}
+    sweep.write_text(json.dumps({"chosen": chosen}))
+    fake = FakeCLIs()
+    argv = ["--output", str(tmp_path / "out"), "--tasks", "reach-v3", "--models", "PatchWAM", "ACT"]
+    argv += ["--episodes", "1", "--image-size", "16", "--budget-minutes", "0.5", "--eval-episodes", "2"]
+    run_comparison([*argv, "--settings", str(sweep)], monkeypatch, fake)
+    data = tmp_path / "out" / "data"
+    act, patchwam = (
+        next(a for a, _, _ in fake.trained if any(x.startswith(key) for x in a))
+        for key in ("--policy.type=act", "--policy.vae_path")
+    )
+    assert f"--dataset.root={data / 'reach-v3_x2'}" in act and not any("upsample" in x for x in act)
+    assert f"--dataset.root={data / 'reach-v3'}" in patchwam
+    large, small = (LeRobotDataset("local/d", root=data / n) for n in ("reach-v3_x2", "reach-v3"))
+    assert large[0]["observation.image"].shape == (3, 32, 32)
+    torch.testing.assert_close(large.hf_dataset["action"], small.hf_dataset["action"])  # the same episodes
+    shown = {
+        ("ACT" in e["policy.path"], e.get("env.upsample"), e["env.observation_height"])
+        for e in fake.evaluated
+    }
+    assert shown == {(True, "2", "32"), (False, None, "16")}
+    with pytest.raises(SystemExit, match="for PatchWAM: its codec"):
+        run_comparison([*argv, "--peer-flags", "patchwam:--upsample=2"], monkeypatch, fake)
 
 
 @pytest.mark.slow

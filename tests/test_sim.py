@@ -237,3 +237,31 @@ def test_envs_of_one_task_share_metaworlds_benchmark_and_reset_as_with_their_own
         np.testing.assert_array_equal(x["agent_pos"], a["agent_pos"])
     for env in (first, second, own):
         env.close()
+
+
+def test_upsampled_frames_are_the_smaller_render_enlarged_in_the_env_and_in_a_recording(tmp_path):
+    """``upsample``: a larger input with no more detail, the same in a recording and at evaluation."""
+    from lerobot_patchwam.sim.envs import PatchWAMMetaworldEnvConfig
+    from lerobot_patchwam.sim.metaworld import CheapMetaworldEnv
+
+    small, _ = make_expert_env("button-press-topdown-v3", 16)
+    large, _ = make_expert_env("button-press-topdown-v3", 32, upsample=2, cameras="corner2,gripperPOV")
+    a, _ = small.reset(seed=4)
+    b, _ = large.reset(seed=4)
+    for name in ("corner2", "gripperPOV"):
+        assert large.observation_space["pixels"][name].shape == (32, 32, 3)
+        # every pixel of the 16x16 render repeated into a 2x2 block
+        np.testing.assert_array_equal(b["pixels"][name][::2, ::2], b["pixels"][name][1::2, 1::2])
+    np.testing.assert_array_equal(b["pixels"]["corner2"][::2, ::2], a["pixels"])
+    np.testing.assert_array_equal(large.render(), b["pixels"]["corner2"])
+    small.close(), large.close()
+    assert PatchWAMMetaworldEnvConfig(upsample=2).gym_kwargs["upsample"] == 2
+    with pytest.raises(ValueError, match="divides the observation size"):
+        CheapMetaworldEnv("button-press-topdown-v3", 30, 30, upsample=4)
+    with pytest.raises(ValueError, match="only MetaWorld"):
+        record("FetchReach", tmp_path / "no", episodes=1, image_size=32, upsample=2, progress=False)
+    assert not (tmp_path / "no").exists()
+    record("button-press-topdown-v3", tmp_path / "ds", episodes=1, image_size=32, upsample=2, progress=False)
+    frame = LeRobotDataset("local/ds", root=tmp_path / "ds")[0]["observation.image"]
+    assert frame.shape == (3, 32, 32)
+    np.testing.assert_array_equal(frame[:, ::2, ::2].numpy(), frame[:, 1::2, 1::2].numpy())

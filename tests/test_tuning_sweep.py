@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from safetensors.torch import save_file
 
 from benchmarks import tuning_sweep
@@ -83,6 +84,17 @@ def test_every_setting_gets_the_same_training_and_the_seventh_merges_the_two_bes
     last = fake.trained[-1]  # the combined setting: 5 actions + lr 3e-4 (ensembling conflicts)
     assert "--policy.n_action_steps=5" in last and "--optimizer.lr=3e-4" in last
     assert not any(a.startswith("--policy.temporal_ensemble_coeff") for a in last)
+
+    # the larger feature map: the same episodes recorded enlarged 2x, and evaluated so
+    enlarged = [a for a in fake.trained if any(x.endswith("_x2") for x in a)]
+    assert len(enlarged) == 2 and not any("upsample" in x for a in fake.trained for x in a)
+    for task in tuning_sweep.TUNING_TASKS:
+        small, large = (LeRobotDataset("local/d", root=tmp_path / "data" / n) for n in (task, f"{task}_x2"))
+        assert large[0]["observation.image"].shape == (3, 128, 128)
+        torch.testing.assert_close(large.hf_dataset["action"], small.hf_dataset["action"])
+    evals = [e for e in fake.evaluated if "4x4_feature_map" in e["policy.path"]]
+    assert [(e["env.upsample"], e["env.observation_height"]) for e in evals] == [("2", "128")] * 2
+    assert not any("env.upsample" in e for e in fake.evaluated if e not in evals)
 
     # scored on the tuning seeds, for the task's longest demonstration plus 50%
     assert {e["seed"] for e in fake.evaluated} == {str(tuning_sweep.TUNING_SEED)}

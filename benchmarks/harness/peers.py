@@ -117,6 +117,23 @@ def episode_length(task: str, longest_demonstration: int) -> int:
     return evaluation_episode_length(longest_demonstration)
 
 
+# A setting's one key that is no ``lerobot-train`` flag: its frames are recorded and evaluated at
+# this multiple of the comparison's size, each rendered pixel repeated (``--env.upsample``): a larger
+# input with no more detail, for a peer whose network downsamples too far (ACT's ResNet-18 ends at
+# 2x2 on 64x64 frames). PatchWAM's codec is fitted at the comparison's size, so it takes none.
+UPSAMPLE = "upsample"
+
+
+def upsample_of(model: str, flags: dict[str, dict[str, str]]) -> int:
+    """The ``UPSAMPLE`` of ``model`` among a comparison's flags by policy type (1: none)."""
+    up = int(flags[POLICY_TYPES[model]].get(UPSAMPLE, 1))
+    if up != 1 and model == "PatchWAM":
+        raise SystemExit(
+            f"`{UPSAMPLE}` {up} for PatchWAM: its codec is fitted at the comparison's frame size."
+        )
+    return up
+
+
 def parse_flags(flags: list[str]) -> dict[str, dict[str, str]]:
     """``MODEL:--policy.X=Y`` (MODEL: patchwam, act, diffusion) -> {policy type: {"policy.X": "Y"}}."""
     types = {"patchwam": "patchwam", **{t: t for t, _ in PEERS.values()}}
@@ -219,7 +236,7 @@ def train_command(
         "seed": str(seed),
         "output_dir": str(run_dir / "train"),
     }
-    flags |= args.flags[policy_type]
+    flags |= {k: v for k, v in args.flags[policy_type].items() if k != UPSAMPLE}
     return [bin_path("lerobot-train"), *(f"--{k}={v}" for k, v in flags.items())]
 
 

@@ -68,6 +68,13 @@ def main(argv: list[str] | None = None) -> None:
         "Fetch: front,gripper_camera_rgb); default: the env's one camera as observation.image",
     )
     parser.add_argument(
+        "--upsample",
+        type=int,
+        default=1,
+        help="MetaWorld: render at --image-size divided by this and store each frame enlarged back "
+        "(each pixel repeated), as --env.upsample shows them at evaluation",
+    )
+    parser.add_argument(
         "--action-free",
         action="store_true",
         help="video without action labels: each action stored as a placeholder marked missing "
@@ -90,6 +97,7 @@ def main(argv: list[str] | None = None) -> None:
             use_videos=args.videos,
             action_free=args.action_free,
             cameras=args.cameras,
+            upsample=args.upsample,
         )
     except (ValueError, FileExistsError, RuntimeError) as err:
         parser.exit(2, f"patchwam-record: error: {err}\n")

@@ -97,10 +97,13 @@ class PatchWAMMetaworldEnvConfig(_PixelsAgentPosEnvConfig):
     # the drawer or window tasks of MT10 start half open, so that opening and closing can both be
     # done: the told-task check (sim/metaworld.py, HALFWAY)
     start_halfway: bool = False
+    # render each camera at the observation size divided by this and enlarge it back (each pixel
+    # repeated): a larger input with no more detail (sim/metaworld.py)
+    upsample: int = 1
 
     @property
     def gym_kwargs(self) -> dict[str, Any]:
-        return super().gym_kwargs | {"start_halfway": self.start_halfway}
+        return super().gym_kwargs | {"start_halfway": self.start_halfway, "upsample": self.upsample}
 
     def env_class(self):
         from .metaworld import CheapMetaworldEnv

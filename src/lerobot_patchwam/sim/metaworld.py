@@ -86,7 +86,10 @@ class CheapMetaworldEnv(MetaworldEnv):
     gives another. Also exposes ``expert_action()``, the task's scripted MetaWorld expert on the current full state.
     ``outcomes_path`` appends each seeded episode's grasp and lift to a file (:mod:`.outcomes`);
     ``cameras`` renders several cameras (``observation["pixels"]`` then maps each name to its
-    image); ``start_halfway`` starts the drawer or window tasks with it half open (``HALFWAY``).
+    image); ``start_halfway`` starts the drawer or window tasks with it half open (``HALFWAY``);
+    ``upsample`` renders each camera at the observation size divided by it and enlarges the image
+    back (each pixel repeated): a larger input carrying no more detail, for a policy whose network
+    downsamples too far at the rendered size (ACT's ResNet-18 ends at 2x2 on 64x64 frames).
     """
 
     def __init__(
@@ -102,8 +105,15 @@ class CheapMetaworldEnv(MetaworldEnv):
         outcomes_path: str = "",
         cameras: str = "",
         start_halfway: bool = False,
+        upsample: int = 1,
         **_,
     ):
+        if upsample < 1 or observation_height % upsample or observation_width % upsample:
+            raise ValueError(
+                f"`upsample` {upsample}: it must be a whole number of at least 1 that divides the "
+                f"observation size ({observation_height}x{observation_width})."
+            )
+        self.upsample = upsample
         super().__init__(
             task=check_task(task),
             obs_type=obs_type,
@@ -126,7 +136,8 @@ class CheapMetaworldEnv(MetaworldEnv):
             )
         self.start_halfway = start_halfway
         self.cameras = parse_cameras(cameras, CAMERAS, "MetaWorld")
-        self._extra = NamedCameras(observation_height, observation_width)  # besides corner2
+        # besides corner2, at the rendered size
+        self._extra = NamedCameras(observation_height // upsample, observation_width // upsample)
         if self.cameras:
             box = spaces.Box(0, 255, (observation_height, observation_width, 3), np.uint8)
             self.observation_space = spaces.Dict(
@@ -143,8 +154,8 @@ class CheapMetaworldEnv(MetaworldEnv):
         env = mt1.train_classes[self._env_name](
             render_mode="rgb_array",
             camera_name=self.camera_name,
-            width=self.observation_width,
-            height=self.observation_height,
+            width=self.observation_width // self.upsample,
+            height=self.observation_height // self.upsample,
         )
         env.set_task(mt1.train_tasks[0])
         if self.camera_name == "corner2":
@@ -167,10 +178,16 @@ class CheapMetaworldEnv(MetaworldEnv):
                 else self._extra.render(self._env.model, self._env.data, name)
                 for name in self.cameras
             }
+            obs["pixels"] = {name: self._enlarged(image) for name, image in obs["pixels"].items()}
             self._frame = obs["pixels"][self.cameras[0]]
         else:
+            obs["pixels"] = self._enlarged(obs["pixels"])
             self._frame = obs["pixels"]  # LeRobot's render() draws this same image again
         return obs
+
+    def _enlarged(self, image: np.ndarray) -> np.ndarray:
+        k = self.upsample
+        return image if k == 1 else image.repeat(k, axis=0).repeat(k, axis=1)
 
     def reset(self, seed: int | None = None, **kwargs):
         if self._stepping:  # LeRobot's step resets the env after a success; that episode ends in step()

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from ..data.action_free import MISSING_ACTION, MISSING_ACTION_FEATURE, action_free_frame
 from ..data.writing import atomic_dataset
 from .libero import CAMERAS as LIBERO_CAMERAS
-from .tasks import is_libero, make_expert_env, resolve_tasks, task_spec
+from .tasks import FETCH_TASKS, is_libero, make_expert_env, resolve_tasks, task_spec
 
 
 def camera_keys(cameras: Sequence[str] = ()) -> list[str]:
@@ -102,6 +102,7 @@ def record(
     progress: bool = True,
     action_free: bool = False,
     cameras: str = "",
+    upsample: int = 1,
 ) -> dict:
     """Record ``episodes`` expert episodes of each task of ``task`` into one new dataset at ``root``.
 
@@ -114,6 +115,9 @@ def record(
     ``cameras`` (comma-separated, e.g. ``corner2,gripperPOV``) records each named camera as
     ``observation.images.<name>``, as the env type renders them with ``--env.cameras``; by default
     the env's one camera as ``observation.image``.
+
+    ``upsample`` (MetaWorld) renders at ``image_size`` divided by it and stores each frame enlarged
+    back to ``image_size`` (each pixel repeated), as ``--env.upsample`` shows them at evaluation.
 
     ``action_free`` records video without action labels: each frame's action is the placeholder
     and marked missing (:mod:`lerobot_patchwam.data.action_free`); the expert, its noise and the
@@ -134,6 +138,9 @@ def record(
             f"The tasks of one dataset must share frame rate, state and action sizes: {tasks[0]} has "
             f"{spec.fps} fps but {', '.join(mixed)} differ. Record them into separate datasets."
         )
+    if upsample != 1 and any(is_libero(t) or t in FETCH_TASKS for t in tasks):
+        raise ValueError(f"`upsample` {upsample}: only MetaWorld's env enlarges its frames; record at 1.")
+    env_kwargs = {"upsample": upsample} if upsample != 1 else {}
     disable_progress_bar()  # one bar per episode from `datasets` would drown ours
     rng = np.random.default_rng(seed)
     names = [c.strip() for c in cameras.split(",") if c.strip()]
@@ -143,7 +150,7 @@ def record(
 
     def record_task(ds, task: str, max_steps: int | None = max_steps) -> dict:
         """Record ``episodes`` episodes of one task into ``ds``; its summary."""
-        env, spec = make_expert_env(task, image_size, cameras=cameras)
+        env, spec = make_expert_env(task, image_size, cameras=cameras, **env_kwargs)
         max_steps = max_steps or spec.max_steps
         kept = attempts = frames = successes = 0
         longest = None
