@@ -74,8 +74,12 @@ def test_the_codec_fits_frames_composed_in_the_policys_camera_layout(tmp_path):
     )
     # by default the first camera over the others
     assert dataset_frames(data, image_size=(64, 32)).shape == (3, 3, 64, 32)
-    with pytest.raises(ValueError, match="does not place each of the dataset's cameras"):
-        dataset_frames(data, image_size=(64, 64), camera_layout=[[image]])
+    # the policy's rule: a layout may leave a camera out (the policy does not compose it) ...
+    one = dataset_frames(data, camera_layout=[[image2]])
+    assert one.shape == (3, 3, 64, 64) and torch.equal(one[0], ds[0][image2])
+    # ... but names no camera the dataset lacks
+    with pytest.raises(ValueError, match=r"names cameras \['wrist'\] that are not among"):
+        dataset_frames(data, image_size=(64, 64), camera_layout=[[image, "wrist"]])
     assert camera_layout_arg('[["a", "b"]]') == [["a", "b"]]
     for bad in ('["a", "b"]', "[[]]", "[[1]]", "not json"):
         with pytest.raises(argparse.ArgumentTypeError, match="is not a camera layout"):

@@ -44,7 +44,7 @@ def dataset_frames(
     of its one camera, or, for several cameras, composed as the policy composes them (in
     ``camera_layout``, default the paper's: the first camera on top, the others side by side below;
     ``image_size``, the policy's, defaults to the first camera's size, and ``row_heights`` to equal
-    rows)."""
+    rows). As in the policy, the layout may leave a dataset camera out, and names no other."""
     dataset = open_dataset(root, "local/frames")
     cameras = dataset.meta.camera_keys
     if not cameras:
@@ -52,18 +52,20 @@ def dataset_frames(
     if image_key is not None and image_key not in cameras:
         raise ValueError(f"The dataset has no camera `{image_key}`; its cameras are {cameras}.")
     keys = [image_key] if image_key else cameras
+    layout = camera_layout or default_camera_layout(keys)
+    unknown = sorted({k for row in layout for k in row} - set(keys))
+    if unknown:  # the policy's rule: the layout's cameras are the dataset's, the others are unused
+        raise ValueError(
+            f"The camera layout {layout} names cameras {unknown} that are not among the dataset's "
+            f"cameras {keys}: name those in `--camera-layout`."
+        )
     step = max(1, math.ceil(len(dataset) / max_frames))
     items = [dataset[i] for i in range(0, len(dataset), step)]
-    frames = {k: torch.stack([it[k] for it in items]) for k in keys}
-    if len(keys) == 1:
-        return frames[keys[0]]
-    size = tuple(image_size) if image_size else tuple(frames[keys[0]].shape[-2:])
-    layout = camera_layout or default_camera_layout(keys)
-    if sorted(k for row in layout for k in row) != sorted(keys):
-        raise ValueError(
-            f"The camera layout {layout} does not place each of the dataset's cameras {keys} once: "
-            "name every camera in exactly one row."
-        )
+    used = list(dict.fromkeys(k for row in layout for k in row))
+    frames = {k: torch.stack([it[k] for it in items]) for k in used}
+    if layout == [[used[0]]]:
+        return frames[used[0]]  # one camera, as it is stored
+    size = tuple(image_size) if image_size else tuple(frames[used[0]].shape[-2:])
     return compose_cameras(frames, layout, size, row_heights)
 
 
