@@ -18,6 +18,11 @@ The protocol, fixed before any run (``POINTS``, ``TUNING_TASKS``, ``TUNING_SEED`
   ResNet-18 (torchvision's ``BasicBlock`` refuses dilation, pytorch/vision#4801); it runs as the
   issue's other way to the same end: the frames enlarged to 128x128 (each 64x64 pixel repeated,
   ``UPSAMPLE``), where the ResNet ends at 4x4, with no more detail than the others see.
+- **A setting that measures a CPU feature runs where the CPU has it.** PatchWAM's ``bf16`` is
+  the review's "bf16 autocast (on a CPU with AMX)" (``NEEDS_AMX``): without AMX, bf16 products run
+  10-25x slower than fp32, so the point would train a few dozen updates in the budget and evaluate
+  for hours. On a CPU without AMX it is not run, and PatchWAM's combined setting merges the best two
+  of its other four changes: one try fewer for PatchWAM, none fewer for a peer.
 - **The same training for all**: 50 scripted demonstrations a task (action noise 0.1, 64x64
   ``corner2`` frames), one ``lerobot-train`` per setting for ``--budget-minutes`` of wall clock on
   one core (``harness/training.py``), training seed 0. Every model runs its LeRobot optimizer
@@ -131,6 +136,10 @@ POINTS: dict[str, dict[str, dict[str, str]]] = {
         "no crop": {"policy.crop_shape": "null"},
     },
 }
+
+
+# Settings run only on a CPU with AMX (the protocol's fourth rule).
+NEEDS_AMX = {"PatchWAM": ("bf16",)}
 
 
 def point_flags(model: str, point: str, budget_minutes: float, points: dict) -> dict[str, str]:
@@ -269,6 +278,9 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
             lines.append(f"| {model} | {name} | {' | '.join(cells)} | {s} | {updates} | {evals} |")
     names = ", ".join(f"{m}: {p}" for m, p in best.items())
     lines += ["", f"Best so far (bold): {names or 'none'}."]
+    if runs and not any(r.get("machine", {}).get("amx") for r in runs):
+        skipped = ", ".join(f"{m} {p}" for m in MODELS for p in not_run_here(m, amx=False))
+        lines += [f"Not run on a CPU without AMX: {skipped}."]
     machines = sorted(
         {
             f"{r['machine']['cpu']} ({r['machine']['capability']}, AMX {'yes' if r['machine']['amx'] else 'no'})"
@@ -338,10 +350,15 @@ def gather(out: Path) -> list[dict]:
     return [json.loads(f.read_text()) for f in sorted((out / "runs").glob("*/*/*/run.json"))]
 
 
-def settings(model: str, out: Path) -> list[tuple[str, dict[str, str]]]:
-    """The settings of ``model`` that can run now: the six declared, and the combined one once the
-    six are scored on every tuning task."""
-    points = dict(POINTS[model])
+def not_run_here(model: str, amx: bool) -> tuple[str, ...]:
+    """The declared settings of ``model`` that a CPU without AMX does not run (``NEEDS_AMX``)."""
+    return () if amx else NEEDS_AMX.get(model, ())
+
+
+def settings(model: str, out: Path, amx: bool) -> list[tuple[str, dict[str, str]]]:
+    """The settings of ``model`` that can run now on a CPU with or without AMX: the six declared
+    (less ``not_run_here``), and the combined one once those are scored on every tuning task."""
+    points = {p: f for p, f in POINTS[model].items() if p not in not_run_here(model, amx)}
     merged = combined(scores_of(gather(out), model, TUNING_TASKS), points)
     if merged is not None:
         points["combined"] = {k: v for k, v in merged.items() if k != "from"}
@@ -352,27 +369,32 @@ def sweep(out: Path, args) -> None:
     """Record and fit each task's data once, then run every setting not yet run: the six declared
     ones setting by setting with the models interleaved, then the combined ones. Refused where the
     folder's runs were made on another kind of machine."""
-    same_machine(gather(out), machine(), str(out))
+    here = machine()
+    same_machine(gather(out), here, str(out))
     for task in args.tasks:
         codec = out / "codec" / task
         if not codec.exists():
             fit_codec(task_data(out, task, args), codec, patch_size=8, token_dim=48)
-    declared = len(next(iter(POINTS.values())))
-    for phase in (range(declared), [declared]):  # the combined settings once the declared have run
+    declared = max(len(p) for p in POINTS.values())
+    for phase in (range(declared), ["combined"]):  # the combined settings once the declared have run
         for task in args.tasks:
             data, codec = out / "data" / task, out / "codec" / task
             for i in phase:
                 for model in args.models:  # setting by setting, the models interleaved
-                    points = dict(settings(model, out))
-                    if i >= len(points) or (args.points and list(points)[i] not in args.points):
+                    points = dict(settings(model, out, here["amx"]))
+                    names = [p for p in points if p != "combined"]
+                    if i == "combined":
+                        name = i
+                    else:
+                        name = names[i] if i < len(names) else None
+                    if name not in points or (args.points and name not in args.points):
                         continue
-                    name = list(points)[i]
                     flags = point_flags(model, name, args.budget_minutes, points)
                     r = run_point(model, name, flags, task, data, codec, out, args)
                     wins = sum(e["success"] for e in r["episodes"])
                     print(f"{model} / {name} / {task}: {wins}/{len(r['episodes'])}", flush=True)
     for model in args.models:
-        if "combined" not in dict(settings(model, out)):
+        if "combined" not in dict(settings(model, out, here["amx"])):
             print(f"{model}: the combined setting waits for every change's score on both tasks", flush=True)
 
 

@@ -163,6 +163,26 @@ def test_the_combined_setting_waits_for_every_change_and_takes_the_next_best_on_
     assert merged["policy.n_action_steps"] == "5" and merged["batch_size"] == "32"
 
 
+def test_without_amx_patchwams_bf16_is_not_run_and_its_combined_merges_its_other_changes(tmp_path):
+    points = tuning_sweep.POINTS["PatchWAM"]
+    assert "bf16" in dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=True))
+    assert "bf16" not in dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=False))
+    here = machine() | {"amx": False}
+    success = {"base": 0, "clean, K=2": 3, "batch 32": 1, "lr 1e-3": 2, "replan every 4": 0}
+    for point, wins in success.items():
+        for task in tuning_sweep.TUNING_TASKS:
+            run = tuning_sweep.run_dir_of(tmp_path, task, "PatchWAM", point) / "run.json"
+            run.parent.mkdir(parents=True)
+            episodes = [{"seed": 3000 + k, "success": k < wins, "max_reward": 1.0} for k in range(4)]
+            record = {"task": task, "model": "PatchWAM", "point": point, "flags": points[point]}
+            run.write_text(json.dumps(record | {"episodes": episodes, "machine": here}))
+    merged = dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=False))["combined"]
+    assert merged == points["clean, K=2"] | points["lr 1e-3"]  # the best two of the four
+    assert "combined" not in dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=True))  # bf16 unscored
+    report = tuning_sweep.report({"runs": tuning_sweep.gather(tmp_path)})
+    assert "Not run on a CPU without AMX: PatchWAM bf16." in report
+
+
 def test_every_model_declares_the_same_number_of_settings():
     assert {len(p) for p in tuning_sweep.POINTS.values()} == {6}
     assert set(tuning_sweep.POINTS) == set(tuning_sweep.OPTIMIZER) == set(tuning_sweep.MODELS)
