@@ -295,6 +295,14 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
             f"Host speed (fp32 GFLOP/s, one thread): {min(speeds):.0f}-{max(speeds):.0f} over {len(speeds)} "
             f"runs; not recorded for {len(runs) - len(speeds)}."
         ]
+    steals = [
+        r["machine"]["steal_share"] for r in runs if r.get("machine", {}).get("steal_share") is not None
+    ]
+    if steals:
+        lines += [
+            f"Hypervisor steal during training (the core's time given to another guest): "
+            f"{100 * min(steals):.1f}-{100 * max(steals):.1f}% over {len(steals)} runs."
+        ]
     redone = [f"{e['run']} ({e['reason']})" for e in sweep.get("redo", [])]
     lines += [f"Redone: {'; '.join(redone) if redone else 'none'}.", ""]
     return "\n".join(lines)

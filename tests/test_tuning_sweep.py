@@ -11,7 +11,7 @@ from safetensors.torch import save_file
 from benchmarks import tuning_sweep
 from benchmarks.harness import evaluation, training
 from benchmarks.harness import machine as harness_machine
-from benchmarks.harness.machine import machine, same_machine
+from benchmarks.harness.machine import cpu_jiffies, machine, same_machine, steal_share
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
 
 # The stand-in evaluation's successes by setting folder: "5 actions" best, then "1 action,
@@ -152,6 +152,14 @@ def test_a_folder_refuses_runs_from_a_host_of_another_speed():
     same_machine([{"machine": unmeasured}], here, "out")  # runs made before speeds were recorded
 
 
+def test_a_training_records_the_share_of_its_core_the_hypervisor_gave_another_guest():
+    before = {"user": 100, "system": 0, "idle": 0, "steal": 0}
+    assert steal_share(before, {"user": 190, "system": 0, "idle": 0, "steal": 10}) == 0.1
+    assert steal_share({}, before) is None and steal_share(before, before) is None
+    ticks = cpu_jiffies()
+    assert set(ticks) >= {"user", "idle", "steal"} and all(v >= 0 for v in ticks.values())
+
+
 def test_the_combined_setting_waits_for_every_change_and_takes_the_next_best_on_a_clash():
     points = tuning_sweep.POINTS["ACT"]
     changes = [p for p in points if p != "base"]
@@ -167,7 +175,7 @@ def test_without_amx_patchwams_bf16_is_not_run_and_its_combined_merges_its_other
     points = tuning_sweep.POINTS["PatchWAM"]
     assert "bf16" in dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=True))
     assert "bf16" not in dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=False))
-    here = machine() | {"amx": False}
+    here = machine() | {"amx": False, "steal_share": 0.02}
     success = {"base": 0, "clean, K=2": 3, "batch 32": 1, "lr 1e-3": 2, "replan every 4": 0}
     for point, wins in success.items():
         for task in tuning_sweep.TUNING_TASKS:
@@ -181,6 +189,10 @@ def test_without_amx_patchwams_bf16_is_not_run_and_its_combined_merges_its_other
     assert "combined" not in dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=True))  # bf16 unscored
     report = tuning_sweep.report({"runs": tuning_sweep.gather(tmp_path)})
     assert "Not run on a CPU without AMX: PatchWAM bf16." in report
+    assert (
+        "Hypervisor steal during training (the core's time given to another guest): 2.0-2.0% over 10 runs."
+        in report
+    )
 
 
 def test_every_model_declares_the_same_number_of_settings():

@@ -62,6 +62,29 @@ def machine() -> dict:
     }
 
 
+def cpu_jiffies() -> dict[str, int]:
+    """The kernel's time counters (``/proc/stat``: user, system, idle, steal, ... in clock ticks) of
+    the one core this process is pinned to, or of all cores; ``{}`` where there is no ``/proc/stat``."""
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    name = f"cpu{next(iter(cores))}" if len(cores) == 1 else "cpu"
+    fields = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+    try:
+        with open("/proc/stat") as f:
+            line = next(ln for ln in f if ln.split()[0] == name)
+    except (OSError, StopIteration):
+        return {}
+    return dict(zip(fields, map(int, line.split()[1:9]), strict=False))
+
+
+def steal_share(before: dict[str, int], after: dict[str, int]) -> float | None:
+    """The share of the core's time between two ``cpu_jiffies`` that the hypervisor gave another
+    guest (``steal``): a virtual machine's slowdown that no benchmark inside it sees as its own."""
+    if not before or not after:
+        return None
+    total = sum(after.values()) - sum(before.values())
+    return round((after["steal"] - before["steal"]) / total, 4) if total > 0 else None
+
+
 def kind(m: dict) -> tuple:
     """The part of ``machine()`` that must match for two wall-clock runs to be compared."""
     return m["cpu"], m["capability"], m["amx"], m["cores"]

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from lerobot_patchwam.commands.runner import cli_env
 
-from .machine import machine
+from .machine import cpu_jiffies, machine, steal_share
 from .peers import train_command
 
 
@@ -125,6 +125,7 @@ def train(model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, 
     marks = tuple(every * k for k in range(1, math.ceil(budget_s / every))) if every else ()
     print(f"Training {model} (seed {seed}) on {data.name} for {args.budget_minutes} min", flush=True)
     command = train_command(model, data, codec, run_dir, seed, args, **options)
+    ticks = cpu_jiffies()
     result = train_for(
         command,
         run_dir / "train.log",
@@ -135,5 +136,6 @@ def train(model: str, data: Path, codec: Path | None, run_dir: Path, seed: int, 
     final = Path(result["checkpoints"][-1]["path"]) / "pretrained_model"
     result |= {"updates": result["checkpoints"][-1]["step"], "parameters": saved_parameters(final)}
     result |= {"command": [Path(command[0]).name, *command[1:]], "machine": machine()}
+    result["machine"]["steal_share"] = steal_share(ticks, cpu_jiffies())  # during the training
     done.write_text(json.dumps(result, indent=2))
     return result
