@@ -182,7 +182,8 @@ def test_without_amx_patchwams_bf16_is_not_run_and_its_combined_merges_its_other
             run = tuning_sweep.run_dir_of(tmp_path, task, "PatchWAM", point) / "run.json"
             run.parent.mkdir(parents=True)
             episodes = [{"seed": 3000 + k, "success": k < wins, "max_reward": 1.0} for k in range(4)]
-            record = {"task": task, "model": "PatchWAM", "point": point, "flags": points[point]}
+            record = {"task": task, "model": "PatchWAM", "point": point, "flags": points[point], "updates": 9}
+            record |= {"eval_s": 60.0}
             run.write_text(json.dumps(record | {"episodes": episodes, "machine": here}))
     merged = dict(tuning_sweep.settings("PatchWAM", tmp_path, amx=False))["combined"]
     assert merged == points["clean, K=2"] | points["lr 1e-3"]  # the best two of the four
