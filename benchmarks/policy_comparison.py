@@ -68,7 +68,7 @@ from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
 from lerobot_patchwam.sim.libero import require_libero
-from lerobot_patchwam.sim.record import longest_demonstrations, record
+from lerobot_patchwam.sim.record import longest_demonstrations
 from lerobot_patchwam.sim.tasks import MT10_TASKS, is_libero, resolve_tasks
 
 from .harness.comparison_report import (
@@ -82,6 +82,7 @@ from .harness.comparison_report import (
 from .harness.evaluation import episode_results, eval_dir, evaluated, folder_name
 from .harness.peers import (
     MODELS,
+    POLICY_TYPES,
     TASKS,
     description,
     difficulty,
@@ -89,6 +90,7 @@ from .harness.peers import (
     episode_length,
     parse_flags,
     patchwam_frame,
+    recording,
     tuned_flags,
     upsample_of,
 )
@@ -306,32 +308,15 @@ def main(argv: list[str] | None = None):
     # tasks, evaluated on each), or one of all MT10 for --multitask
     groups = [("mt10", list(MT10_TASKS))] if args.multitask else task_groups(args.tasks)
     for name, tasks in groups:
-        data, codec = out / "data" / name, out / "codec" / name
-        if not data.exists():
-            record(
-                tasks,
-                data,
-                args.episodes,
-                args.image_size,
-                action_noise=args.action_noise,
-                cameras=args.cameras,
-            )
+        options = {"action_noise": args.action_noise, "cameras": args.cameras}
+        data = recording(out / "data" / name, tasks, args.episodes, args.image_size, **options)
+        codec = out / "codec" / name
         if not codec.exists():
             frame = patchwam_frame(args.image_size, args.cameras, tasks[0])
             fit_codec(data, codec, args.patch_size, args.token_dim, **frame._asdict())
         for model in args.models:
-            up = upsample_of(model, args.flags)
-            model_data = data if up == 1 else out / "data" / f"{name}_x{up}"  # the same episodes, enlarged
-            if not model_data.exists():
-                record(
-                    tasks,
-                    model_data,
-                    args.episodes,
-                    args.image_size * up,
-                    action_noise=args.action_noise,
-                    cameras=args.cameras,
-                    upsample=up,
-                )
+            up = upsample_of(model, args.flags[POLICY_TYPES[model]])
+            model_data = recording(out / "data" / name, tasks, args.episodes, args.image_size, up, **options)
             for seed in args.seeds if model == "PatchWAM" else args.peer_seeds or args.seeds:
                 run_dir = run_dir_of(out, name, model, seed)
                 if (run_dir / "restored.json").exists():

@@ -66,11 +66,11 @@ from argparse import Namespace
 from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
-from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
+from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
 
 from .harness.evaluation import episode_results, evaluated
 from .harness.machine import machine, recorded_speeds, same_machine
-from .harness.peers import MODELS, POLICY_TYPES, UPSAMPLE, description, upsample_of
+from .harness.peers import MODELS, POLICY_TYPES, UPSAMPLE, description, recording, upsample_of
 from .harness.training import train
 
 TUNING_TASKS = ("button-press-topdown-v3", "peg-insert-side-v3")  # one easy, one medium
@@ -169,12 +169,8 @@ def combined(scores: dict[str, tuple[float, float]], points: dict) -> dict[str, 
 
 
 def task_data(out: Path, task: str, args, upsample: int = 1) -> Path:
-    """The task's demonstrations (recorded at the first call): ``data/TASK``, and with ``upsample``
-    the same episodes (the same seeds and noise) at its multiple of the size, ``data/TASK_xN``."""
-    data = out / "data" / (task if upsample == 1 else f"{task}_x{upsample}")
-    if not data.exists():
-        record(task, data, args.episodes, args.image_size * upsample, action_noise=0.1, upsample=upsample)
-    return data
+    """The task's demonstrations, ``data/TASK`` (``data/TASK_xN`` enlarged: ``recording``)."""
+    return recording(out / "data" / task, task, args.episodes, args.image_size, upsample, action_noise=0.1)
 
 
 def run_dir_of(out: Path, task: str, model: str, point: str) -> Path:
@@ -187,7 +183,7 @@ def run_point(model, point, flags, task, data, codec, out, args) -> dict:
     done = run_dir / "run.json"
     if done.exists():
         return json.loads(done.read_text())
-    upsample = upsample_of(model, {POLICY_TYPES[model]: flags})
+    upsample = upsample_of(model, flags)
     if upsample != 1:  # the same episodes, recorded enlarged
         data = task_data(out, task, args, upsample)
     image_size = args.image_size * upsample

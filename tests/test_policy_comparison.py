@@ -13,7 +13,7 @@ from lerobot.envs.metaworld import TASK_DESCRIPTIONS
 from safetensors.torch import save_file
 
 from benchmarks import policy_comparison
-from benchmarks.harness import comparison_report, evaluation, stats, timing, training
+from benchmarks.harness import comparison_report, evaluation, peers, stats, timing, training
 from benchmarks.harness.training import train_for
 from benchmarks.libero_smoke import tiny_libero_dataset
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
@@ -467,7 +467,7 @@ def test_a_libero_suite_trains_one_policy_per_model_and_evaluates_each_task_in_l
     monkeypatch.setattr(policy_comparison, "require_libero", lambda command: None)
     recorded = []
     monkeypatch.setattr(
-        policy_comparison,
+        peers,
         "record",
         lambda tasks, data, *a, **k: (
             recorded.append(tasks),

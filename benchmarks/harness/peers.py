@@ -19,7 +19,7 @@ from lerobot_patchwam.patchwam.configuration_patchwam import PatchWAMConfig
 from lerobot_patchwam.patchwam_dual.configuration_patchwam_dual import PatchWAMDualConfig
 from lerobot_patchwam.sim.libero import CAMERAS as LIBERO_CAMERAS
 from lerobot_patchwam.sim.libero_expert import parse_task
-from lerobot_patchwam.sim.record import evaluation_episode_length
+from lerobot_patchwam.sim.record import evaluation_episode_length, record
 from lerobot_patchwam.sim.tasks import FETCH_TASKS, is_libero, task_spec
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -124,14 +124,25 @@ def episode_length(task: str, longest_demonstration: int) -> int:
 UPSAMPLE = "upsample"
 
 
-def upsample_of(model: str, flags: dict[str, dict[str, str]]) -> int:
-    """The ``UPSAMPLE`` of ``model`` among a comparison's flags by policy type (1: none)."""
-    up = int(flags[POLICY_TYPES[model]].get(UPSAMPLE, 1))
+def upsample_of(model: str, flags: dict[str, str]) -> int:
+    """The ``UPSAMPLE`` among ``model``'s flags (1: none)."""
+    up = int(flags.get(UPSAMPLE, 1))
     if up != 1 and model == "PatchWAM":
         raise SystemExit(
             f"`{UPSAMPLE}` {up} for PatchWAM: its codec is fitted at the comparison's frame size."
         )
     return up
+
+
+def recording(root: Path, tasks, episodes: int, image_size: int, upsample: int = 1, **options) -> Path:
+    """The demonstrations of ``tasks`` at ``root`` (``record``ed at the first call, ``options``
+    passed on), or with ``upsample`` the same episodes (the same seeds and noise) enlarged by it,
+    beside them at ``ROOT_xN``."""
+    if upsample != 1:
+        root = root.with_name(f"{root.name}_x{upsample}")
+    if not root.exists():
+        record(tasks, root, episodes, image_size * upsample, upsample=upsample, **options)
+    return root
 
 
 def parse_flags(flags: list[str]) -> dict[str, dict[str, str]]:
