@@ -49,6 +49,11 @@ chunk latency at batch 1, measured in this process on one thread; and, with
 ``--eval-every-minutes``, ``learning_curves.png``. Each row keeps its final evaluation's episodes
 (seed, success, highest and summed reward), the ``lerobot-train`` command and the machine that made
 it, so ``--report-only --from RESULTS_JSON`` rebuilds the tables from the file alone.
+The rerun rule, the tuning sweep's: a run is redone only if it crashed, shared its core with another
+heavy process (one training per core, nothing beside the two), or was made on a host of another
+speed (``--redo GROUP/MODEL_seedN --reason WHY``: the run, its reason and what it had scored are
+listed in ``redo.json``, ``results.json`` and the table's last line); a folder refuses new runs on
+another kind of machine or a host more than 1.5x faster or slower than its runs' (``same_machine``).
 Resumable: recorded data, fitted codecs,
 finished trainings and evaluated blocks of 10 episodes are reused; a training that was stopped
 before its budget was spent is started again from scratch (a wall-clock budget cannot be resumed).
@@ -80,6 +85,7 @@ from .harness.comparison_report import (
     write_results,
 )
 from .harness.evaluation import episode_results, eval_dir, evaluated, folder_name
+from .harness.machine import machine, same_machine
 from .harness.peers import (
     MODELS,
     POLICY_TYPES,
@@ -94,6 +100,7 @@ from .harness.peers import (
     tuned_flags,
     upsample_of,
 )
+from .harness.rerun import redo
 from .harness.stats import wilson_interval
 from .harness.training import train
 
@@ -172,6 +179,13 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args, upsamp
                 }
             )
     return rows
+
+
+def scored(rows: list[dict]) -> dict:
+    """What a redone run had scored, for the redo log: per task and instruction its updates and
+    per-episode results."""
+    keep = ("task", "instruction", "success", "updates", "per_episode")
+    return {"rows": [{k: r[k] for k in keep if k in r} for r in rows]}
 
 
 def task_groups(names: list[str]) -> list[tuple[str, list[str]]]:
@@ -278,6 +292,13 @@ def main(argv: list[str] | None = None):
         help="another variant's results.json under the same protocol (e.g. other --peer-flags): "
         "the report sets each run beside the same run there",
     )
+    p.add_argument(
+        "--redo",
+        nargs="+",
+        default=[],
+        help="GROUP/MODEL_seedN runs to redo (the rerun rule), as under OUTPUT/runs: e.g. drawer-open-v3/ACT_seed1",
+    )
+    p.add_argument("--reason", default="", help="why --redo: crashed, shared its core, or host speed")
     args = p.parse_args(argv)
     args.flags = parse_flags(args.peer_flags)
     if args.settings:  # the sweep's choice, under any --peer-flags given on top
@@ -295,9 +316,13 @@ def main(argv: list[str] | None = None):
         earlier = json.loads(args.source.read_text())
         recorded = Namespace(**(earlier["args"] | {"versus": None}))
         recorded.single_task_output = Path(recorded.single_task_output)
-        write_results(out, earlier["rows"], recorded, floor=earlier["zero_action"])
+        write_results(
+            out, earlier["rows"], recorded, floor=earlier["zero_action"], redo=earlier.get("redo", [])
+        )
         print((out / "results.md").read_text())
         return
+    for run in args.redo:
+        redo(out, run, "rows.json", args.reason, scored)
     if args.report_only:  # the tables of the finished runs (latencies measured where missing)
         for f in (out / "runs").glob("*/*/rows.json"):
             finish(f.parent, json.loads(f.read_text()))
@@ -307,6 +332,8 @@ def main(argv: list[str] | None = None):
     # one dataset (and codec) per --tasks entry (a set such as libero_object: one policy for its
     # tasks, evaluated on each), or one of all MT10 for --multitask
     groups = [("mt10", list(MT10_TASKS))] if args.multitask else task_groups(args.tasks)
+    made = [r for r in finished_rows(out) if r.get("machine")]
+    same_machine(made, machine(), str(out))  # refused before any recording or training
     for name, tasks in groups:
         options = {"action_noise": args.action_noise, "cameras": args.cameras}
         data = recording(out / "data" / name, tasks, args.episodes, args.image_size, **options)

@@ -35,9 +35,9 @@ The protocol, fixed before any run (``POINTS``, ``TUNING_TASKS``, ``TUNING_SEED`
   success averaged over the two tasks, ties broken by the average of each task's median max
   reward. The best of a model's seven is its setting in the comparison's table.
 - **Rerun rule**: a run is redone only if it crashed, shared its core with another heavy process,
-  or ran while the other core did anything but the other tuning task's sweep (the two processes
-  run together, nothing beside them); each redo is listed in ``redo.json`` with its reason. A training stopped before its
-  budget (an interrupted sweep) starts again from scratch.
+  or ran while the other core did anything but another of the sweep's runs (two sweep processes,
+  one per core, nothing beside them); each redo is listed in ``redo.json`` with its reason. A
+  training stopped before its budget (an interrupted sweep) starts again from scratch.
 - **One kind of machine, one speed**: every run records the CPU it ran on and the host's measured
   fp32 speed (``harness/machine.py``), and a folder whose runs were made on another kind, or on a
   host more than 1.5x faster or slower, refuses new ones: minutes are not comparable between CPUs
@@ -60,7 +60,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import statistics
 from argparse import Namespace
 from pathlib import Path
@@ -71,6 +70,7 @@ from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demon
 from .harness.evaluation import episode_results, evaluated
 from .harness.machine import machine, recorded_speeds, same_machine
 from .harness.peers import MODELS, POLICY_TYPES, UPSAMPLE, description, recording, upsample_of
+from .harness.rerun import redo, redo_line, redone, restore_log
 from .harness.training import train
 
 TUNING_TASKS = ("button-press-topdown-v3", "peg-insert-side-v3")  # one easy, one medium
@@ -299,27 +299,8 @@ def report(sweep: dict, tasks=TUNING_TASKS) -> str:
             f"Hypervisor steal during training (the core's time given to another guest): "
             f"{100 * min(steals):.1f}-{100 * max(steals):.1f}% over {len(steals)} runs."
         ]
-    redone = [f"{e['run']} ({e['reason']})" for e in sweep.get("redo", [])]
-    lines += [f"Redone: {'; '.join(redone) if redone else 'none'}.", ""]
+    lines += [redo_line(sweep.get("redo", [])), ""]
     return "\n".join(lines)
-
-
-def redo(out: Path, run: str, reason: str) -> None:
-    """Removes a finished run (``TASK/MODEL/SETTING`` as under ``runs/``) so that the sweep runs it
-    again, after appending it and ``reason`` to ``redo.json``."""
-    run_dir = out / "runs" / run
-    if not (run_dir / "run.json").exists():
-        raise SystemExit(f"--redo {run}: no finished run at {run_dir}.")
-    if not reason:
-        raise SystemExit(
-            "--redo needs --reason: the rerun rule lists every redo with why (crashed, shared its core)."
-        )
-    log = out / "redo.json"
-    entries = json.loads(log.read_text()) if log.exists() else []
-    old = json.loads((run_dir / "run.json").read_text())
-    entries.append({"run": run, "reason": reason, "updates": old["updates"], "episodes": old["episodes"]})
-    log.write_text(json.dumps(entries, indent=2))
-    shutil.rmtree(run_dir)
 
 
 def chosen(runs: list[dict], tasks=TUNING_TASKS) -> dict[str, dict]:
@@ -339,8 +320,7 @@ def restore(out: Path, sweep_json: Path) -> int:
     """Writes the runs of a published ``sweep.json`` under ``out`` as finished where ``out`` lacks
     them, so that a fresh clone continues a sweep without redoing it; returns how many."""
     restored, published = 0, json.loads(sweep_json.read_text())
-    if published.get("redo") and not (out / "redo.json").exists():
-        (out / "redo.json").write_text(json.dumps(published["redo"], indent=2))
+    restore_log(out, published.get("redo", []))
     for r in published["runs"]:
         done = run_dir_of(out, r["task"], r["model"], r["point"]) / "run.json"
         if not done.exists():
@@ -430,15 +410,16 @@ def main(argv: list[str] | None = None):
     if args.restore:
         print(f"Restored {restore(out, args.restore)} finished runs from {args.restore}", flush=True)
     for run in args.redo:
-        redo(out, run, args.reason)
+        redo(
+            out, run, "run.json", args.reason, lambda r: {"updates": r["updates"], "episodes": r["episodes"]}
+        )
     if args.source:
         sweep_ = json.loads(args.source.read_text())
     else:
         if not args.report_only:
             sweep(out, args)
-        redone = json.loads((out / "redo.json").read_text()) if (out / "redo.json").exists() else []
         runs = gather(out)
-        sweep_ = {"args": record_args, "chosen": chosen(runs), "runs": runs, "redo": redone}
+        sweep_ = {"args": record_args, "chosen": chosen(runs), "runs": runs, "redo": redone(out)}
         (out / "sweep.json").write_text(json.dumps(sweep_, indent=2))
     table = report(sweep_)
     (out / "sweep.md").write_text(table)

@@ -236,6 +236,50 @@ def test_every_model_is_trained_for_the_same_budget_and_evaluated_on_the_same_se
 
 
 @pytest.mark.slow
+def test_the_rerun_rule_lists_every_redo_and_a_folder_keeps_to_one_kind_of_machine(tmp_path, monkeypatch):
+    fake = FakeCLIs()
+    argv = ["--output", str(tmp_path), "--tasks", "reach-v3", "--models", "ACT", "--seeds", "0", "1"]
+    argv += ["--episodes", "1", "--image-size", "32", "--budget-minutes", "0.5", "--eval-episodes", "2"]
+    run_comparison(argv, monkeypatch, fake)
+    assert len(fake.trained) == 2 and "Redone: none." in (tmp_path / "results.md").read_text()
+    with pytest.raises(SystemExit, match="--reason"):
+        run_comparison([*argv, "--redo", "reach-v3/ACT_seed1"], monkeypatch, fake)
+    with pytest.raises(SystemExit, match="no finished run"):
+        run_comparison([*argv, "--redo", "reach-v3/ACT_seed7", "--reason", "crashed"], monkeypatch, fake)
+    fake.trained.clear()
+    run_comparison([*argv, "--redo", "reach-v3/ACT_seed1", "--reason", "shared its core"], monkeypatch, fake)
+    # that run alone trained again, on its own seed; the redo listed with what it had scored
+    assert len(fake.trained) == 1 and "--seed=1" in fake.trained[0][0]
+    result = json.loads((tmp_path / "results.json").read_text())
+    (entry,) = result["redo"]
+    assert entry["run"] == "reach-v3/ACT_seed1" and entry["reason"] == "shared its core"
+    assert [e["seed"] for e in entry["rows"][0]["per_episode"]] == [7000, 7001]
+    md = (tmp_path / "results.md").read_text()
+    assert md.rstrip().endswith("Redone: reach-v3/ACT_seed1 (shared its core).")
+    policy_comparison.main(
+        ["--output", str(tmp_path / "rebuilt"), "--report-only", "--from", str(tmp_path / "results.json")]
+    )
+    assert (tmp_path / "rebuilt" / "results.md").read_text() == md
+    # a fresh clone restoring the published file keeps its redo log
+    fresh = tmp_path / "fresh"
+    policy_comparison.main(
+        [*argv[2:], "--output", str(fresh), "--report-only", "--restore", str(tmp_path / "results.json")]
+    )
+    assert (
+        (fresh / "results.md").read_text().rstrip().endswith("Redone: reach-v3/ACT_seed1 (shared its core).")
+    )
+    # a run made on another kind of machine: the folder refuses new runs before any training
+    rows_file = tmp_path / "runs" / "reach-v3" / "ACT_seed0" / "rows.json"
+    rows = json.loads(rows_file.read_text())
+    rows_file.write_text(json.dumps([r | {"machine": r["machine"] | {"cpu": "another CPU"}} for r in rows]))
+    (tmp_path / "runs" / "reach-v3" / "ACT_seed1" / "rows.json").unlink()
+    fake.trained.clear()
+    with pytest.raises(SystemExit, match="another kind of machine"):
+        run_comparison(argv, monkeypatch, fake)
+    assert fake.trained == []
+
+
+@pytest.mark.slow
 def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong_instruction(
     tmp_path, monkeypatch
 ):
@@ -368,7 +412,7 @@ def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protoco
     assert "peer flags there: none; here: act:--policy.dim_model=128" in md
     assert "| reach-v3 | ACT | 0 | own | 50% (9-91) | 200 | 0% (0-66) | 200 | +50 |" in md
     assert "| drawer-open-v3 | ACT | 0 | own | 50% (9-91) | 200 | 50% (9-91) | 200 | +0 |" in md
-    assert "| pooled (2 runs) | ACT | | own | 50% (" in md and md.rstrip().endswith("| +25 |")
+    assert "| pooled (2 runs) | ACT | | own | 50% (" in md and md.rstrip().endswith("| +25 |\n\nRedone: none.")
     # another protocol is refused, naming what differs, before anything is trained
     fake.trained.clear()
     with pytest.raises(SystemExit, match=r"--versus .*another protocol \(eval_episodes 2 there, 4 here\)"):

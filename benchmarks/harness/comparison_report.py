@@ -11,6 +11,7 @@ from lerobot_patchwam.sim.tasks import MT10_TASKS
 from .evaluation import block_success, eval_dir, median_max_reward, zero_action
 from .peers import MODELS, PEERS, SAVE_EVERY, TASKS
 from .plots import save_figure, success_axes
+from .rerun import redo_line, redone, restore_log
 from .stats import bootstrap_difference, pct, percent, pooled, verdict, wilson_interval
 from .timing import chunk_latency
 
@@ -105,7 +106,9 @@ def restore(out: Path, results: Path, args) -> int:
     such run: a fresh checkout adds runs to a published table without redoing it. A restored run has no
     checkpoints: it is reported as it was and never trained or evaluated again. Refused where the
     file's protocol (``PROTOCOL``) differs from this comparison's. Returns the runs restored."""
-    rows = same_protocol(results, args, "--restore")["rows"]
+    earlier = same_protocol(results, args, "--restore")
+    rows = earlier["rows"]
+    restore_log(out, earlier.get("redo", []))
     runs: dict[Path, list[dict]] = {}
     for r in rows:
         group = "mt10" if args.multitask else r["task"]
@@ -201,9 +204,13 @@ def difference_lines(diffs: dict[str, dict[str, dict]], reference: str = "PatchW
     return lines
 
 
-def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | None = None) -> None:
+def write_results(
+    out: Path, rows: list[dict], args, floor: dict[str, float] | None = None, redo: list[dict] | None = None
+) -> None:
     """Writes ``results.json`` and ``results.md`` (and the learning curves) of ``rows``; ``floor``: the
-    zero action's success per task where known (from a results file), else computed or read back."""
+    zero action's success per task where known (from a results file), else computed or read back;
+    ``redo``: the runs the rerun rule redid (default: ``out``'s log)."""
+    redo = redone(out) if redo is None else redo
     models = {}
     names = list(dict.fromkeys(r["model"] for r in rows))
     # pooled over the tasks every model has finished, so that the pools compare like with like
@@ -236,6 +243,7 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
                 "pooled": models,
                 "zero_action": floor,
                 "differences": diffs,
+                "redo": redo,
                 "rows": rows,
             },
             indent=2,
@@ -315,6 +323,7 @@ def write_results(out: Path, rows: list[dict], args, floor: dict[str, float] | N
             ]
     if args.versus:
         lines += ["", *versus_lines(args.versus, rows, args)]
+    lines += ["", redo_line(redo)]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     if any(len(r["curve"]) > 1 for r in rows):
         plot(out / "learning_curves.png", rows)
