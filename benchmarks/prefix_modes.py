@@ -4,10 +4,11 @@
         --output outputs/prefix_modes --steps-list 1 2 3 5 10 --episodes 20
 
 Records the demo's data (`drawer-open-v3`, 50 expert episodes at 64x64, action noise 0.1) and fits
-its PCA codec, trains `configs/demo_drawer_open.json` twice with `lerobot-train` — the paper's
+its PCA codec, trains `configs/demo_drawer_open.json` as it was before the tuning sweep chose the
+demo's setting (``EARLIER_DEMO``: replanning every 2 actions) twice with `lerobot-train` — the paper's
 `prefix_conditioning=noisy` and `clean` (same data, seed, batch, updates) — and evaluates each
 final checkpoint with `lerobot-eval` at every K of `--steps-list` (`--policy.num_inference_steps=K`)
-on the same seeds (`--eval-seed`, +1, ...; the demo's replanning every 2 actions). Writes
+on the same seeds (`--eval-seed`, +1, ...). Writes
 `results.json` and `results.md` (success with 95% Wilson intervals). Resumable: a trained
 checkpoint or an evaluated block of 10 episodes is reused, so a stopped run goes on where it was.
 """
@@ -25,6 +26,7 @@ from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.sim.record import record
 
 from .harness.evaluation import evaluate
+from .harness.peers import EARLIER_DEMO
 from .harness.stats import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,6 +66,7 @@ def main():
                     f"--save_freq={steps}",
                     f"--output_dir={run_dir}",
                     f"--policy.vae_path={codec}",
+                    *(f"--{k}={v}" for k, v in EARLIER_DEMO.items()),  # what this benchmark ran on
                     f"--policy.prefix_conditioning={mode}",
                 ],
                 out / f"train_{mode}.log",

@@ -69,7 +69,15 @@ from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demon
 
 from .harness.evaluation import episode_results, evaluated
 from .harness.machine import machine, recorded_speeds, same_machine
-from .harness.peers import MODELS, POLICY_TYPES, UPSAMPLE, description, recording, upsample_of
+from .harness.peers import (
+    EARLIER_DEMO,
+    MODELS,
+    POLICY_TYPES,
+    UPSAMPLE,
+    description,
+    recording,
+    upsample_of,
+)
 from .harness.rerun import redo, redo_line, redone, restore_log
 from .harness.training import train
 
@@ -104,8 +112,9 @@ OPTIMIZER = {
 # ``UPSAMPLE`` (``harness/peers.py``): the frames recorded and evaluated at that multiple of the size.
 POINTS: dict[str, dict[str, dict[str, str]]] = {
     "PatchWAM": {
-        # the demo's configuration: noisy prefix, K = 5, replanning every 2 actions, fp32, batch 8
-        "base": {},
+        # the demo's configuration when the sweep was declared: noisy prefix, K = 5, replanning every
+        # 2 actions, fp32, batch 8 (the demo's configuration has since become the sweep's choice)
+        "base": dict(EARLIER_DEMO),
         "clean, K=2": {"policy.prefix_conditioning": "clean", "policy.num_inference_steps": "2"},
         "bf16": {"policy.dtype": "bfloat16"},
         "batch 32": {"batch_size": "32"},

@@ -4,8 +4,9 @@ config for the same number of updates and score their frames 16 steps ahead on h
     OMP_NUM_THREADS=1 MUJOCO_GL=egl .venv/bin/python -m benchmarks.world_model_sweep \
         --data outputs/demo/data --heldout outputs/demo/heldout --output outputs/wm_sweep --steps 600
 
-Every variant trains `configs/demo_drawer_open.json` with `lerobot-train` (same data, seed, batch
-and updates) and only the flags named below changed; a variant whose checkpoint exists is scored
+Every variant trains `configs/demo_drawer_open.json` as it was before the tuning sweep chose the
+demo's setting (``EARLIER_DEMO``: `noisy` prefix, K = 5, replanning every 2) with `lerobot-train`
+(same data, seed, batch and updates) and only the flags named below changed; a variant whose checkpoint exists is scored
 again without retraining. Scores (PSNR / SSIM against the real frame, 45 windows of the held-out
 episodes) come from `lerobot_patchwam.world_model.scoring.future_frame_metrics` (what `patchwam-demo` reports): sampled from noise as the policy
 runs, the mean path (zero initial frame noise), and the copy baseline. Writes `results.md` and
@@ -22,6 +23,8 @@ from lerobot_patchwam.commands.fit_codec import fit_codec
 from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.world_model.scoring import future_frame_metrics
+
+from .harness.peers import EARLIER_DEMO
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,6 +65,7 @@ def main():
                 f"--save_freq={args.steps}",
                 f"--output_dir={run_dir}",
                 f"--policy.vae_path={codec}",
+                *(f"--{k}={v}" for k, v in EARLIER_DEMO.items()),  # what this benchmark ran on
                 *VARIANTS[name],
             ]
             run(cmd, out / f"variant{i}.log")

@@ -26,6 +26,14 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 PATCHWAM_CONFIG = ROOT / "configs" / "demo_drawer_open.json"
+# The demo's configuration before the tuning sweep chose its setting (``clean`` at K = 2, replanning
+# every 4): the tuning sweep's declared PatchWAM base, and what the earlier benchmarks on top of the
+# demo's configuration (the prefix modes, the world-model sweep, the first comparison table) ran.
+EARLIER_DEMO = {
+    "policy.prefix_conditioning": "noisy",
+    "policy.num_inference_steps": "5",
+    "policy.n_action_steps": "2",
+}
 
 
 # Two easy, two medium and two hard tasks of LeRobot's MetaWorld difficulty groups, and Fetch.
