@@ -412,7 +412,9 @@ def test_a_variant_is_set_beside_the_same_runs_of_another_under_the_same_protoco
     assert "peer flags there: none; here: act:--policy.dim_model=128" in md
     assert "| reach-v3 | ACT | 0 | own | 50% (9-91) | 200 | 0% (0-66) | 200 | +50 |" in md
     assert "| drawer-open-v3 | ACT | 0 | own | 50% (9-91) | 200 | 50% (9-91) | 200 | +0 |" in md
-    assert "| pooled (2 runs) | ACT | | own | 50% (" in md and md.rstrip().endswith("| +25 |\n\nRedone: none.")
+    assert "| pooled (2 runs) | ACT | | own | 50% (" in md and md.rstrip().endswith(
+        "| +25 |\n\nRedone: none."
+    )
     # another protocol is refused, naming what differs, before anything is trained
     fake.trained.clear()
     with pytest.raises(SystemExit, match=r"--versus .*another protocol \(eval_episodes 2 there, 4 here\)"):
