@@ -66,8 +66,8 @@ def main():
                     f"--save_freq={steps}",
                     f"--output_dir={run_dir}",
                     f"--policy.vae_path={codec}",
-                    *(f"--{k}={v}" for k, v in EARLIER_DEMO.items()),  # what this benchmark ran on
-                    f"--policy.prefix_conditioning={mode}",
+                    # what this benchmark ran on, the prefix mode its variable
+                    *(f"--{k}={v}" for k, v in (EARLIER_DEMO | {"policy.prefix_conditioning": mode}).items()),
                 ],
                 out / f"train_{mode}.log",
             )
