@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -51,6 +52,14 @@ def test_run_logged_shows_each_line_as_it_comes_and_keeps_the_log(tmp_path):
     out = run_logged([sys.executable, "-c", code], tmp_path / "x.log", seen.append)
     assert sorted(seen) == ["one\n", "two\n"] and sorted(out.splitlines()) == ["one", "two"]
     assert (tmp_path / "x.log").read_text() == out
+
+
+def test_a_command_run_leaves_nothing_in_the_temporary_folder(tmp_path):
+    # as LeRobot's config loading does: a temporary file that is never deleted
+    code = "import tempfile; print(tempfile.NamedTemporaryFile(delete=False, suffix='.json').name)"
+    left = Path(run_logged([sys.executable, "-c", code], tmp_path / "x.log").strip())
+    assert left.parent.parent == Path(tempfile.gettempdir())  # in a folder of the command's own
+    assert not left.parent.exists()  # removed, with what it held, when the command ended
 
 
 def test_metrics_rank_predictions():

@@ -19,7 +19,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from lerobot_patchwam.commands.runner import cli_env
+from lerobot_patchwam.commands.runner import own_tmp_env
 
 from .machine import cpu_jiffies, machine, steal_share
 from .peers import train_command
@@ -55,11 +55,9 @@ def train_for(
                 shutil.rmtree(prev["path"], ignore_errors=True)
                 seen.remove(prev)
 
-    with open(log_file, "w") as f:
+    with open(log_file, "w") as f, own_tmp_env() as env:
         # its own session, so that the stop reaches the data-loader workers too
-        proc = subprocess.Popen(
-            args, stdout=f, stderr=subprocess.STDOUT, env=cli_env(), start_new_session=True
-        )
+        proc = subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         stopped = False
         try:
             while proc.poll() is None:

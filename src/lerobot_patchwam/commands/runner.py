@@ -6,7 +6,9 @@ import os
 import shlex
 import subprocess
 import sys
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -24,15 +26,27 @@ def cli_env() -> dict[str, str]:
     }
 
 
+@contextmanager
+def own_tmp_env() -> Iterator[dict[str, str]]:
+    """``cli_env`` with a temporary folder of the command's own (``TMPDIR``), removed when it ends.
+
+    LeRobot leaves a file in the temporary folder for every config it loads (``lerobot-train`` and
+    ``lerobot-eval`` write it with ``NamedTemporaryFile(delete=False)``), and a stopped training
+    leaves its data workers' ``pymp-*`` folders: a benchmark of a few hundred runs would leave
+    thousands in ``/tmp``."""
+    with tempfile.TemporaryDirectory(prefix="lerobot-run-") as tmp:
+        yield {**cli_env(), "TMPDIR": tmp}
+
+
 def run_logged(args: list[str], log_file: Path, on_line: Callable[[str], None] | None = None) -> str:
     """Run ``args`` with stdout and stderr in ``log_file``; return the output, or raise naming the log.
 
     ``on_line`` sees each line of output as it comes (for a progress line on the terminal).
     """
     log_file.parent.mkdir(parents=True, exist_ok=True)
-    with open(log_file, "w") as f:
+    with open(log_file, "w") as f, own_tmp_env() as env:
         proc = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=cli_env(), text=True, bufsize=1
+            args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True, bufsize=1
         )
         for line in proc.stdout:
             f.write(line)
