@@ -5,8 +5,9 @@
 
 Records the demo's data (`drawer-open-v3`, 50 expert episodes at 64x64, action noise 0.1) and fits
 its PCA codec, trains `configs/demo_drawer_open.json` as it was before the tuning sweep chose the
-demo's setting (``EARLIER_DEMO``: replanning every 2 actions) twice with `lerobot-train` — the paper's
-`prefix_conditioning=noisy` and `clean` (same data, seed, batch, updates) — and evaluates each
+demo's setting (``EARLIER_DEMO``: replanning every 2 actions; 1,300 updates, float32) twice with
+`lerobot-train` — the paper's `prefix_conditioning=noisy` and `clean` (same data, seed, batch,
+updates) — and evaluates each
 final checkpoint with `lerobot-eval` at every K of `--steps-list` (`--policy.num_inference_steps=K`)
 on the same seeds (`--eval-seed`, +1, ...). Writes
 `results.json` and `results.md` (success with 95% Wilson intervals). Resumable: a trained
@@ -26,7 +27,7 @@ from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.sim.record import record
 
 from .harness.evaluation import evaluate
-from .harness.peers import EARLIER_DEMO
+from .harness.peers import EARLIER_DEMO, EARLIER_DEMO_STEPS, FLOAT32
 from .harness.stats import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +41,9 @@ def main():
     p.add_argument("--steps-list", type=int, nargs="+", default=[5, 10])
     p.add_argument("--episodes", type=int, default=20, help="evaluation episodes per (mode, K)")
     p.add_argument("--eval-seed", type=int, default=2000, help="first evaluation seed (never used to tune)")
-    p.add_argument("--train-steps", type=int, default=None, help="override the config's updates")
+    p.add_argument(
+        "--train-steps", type=int, default=None, help="updates (default: the earlier demo's 1,300)"
+    )
     args = p.parse_args()
     out = args.output.resolve()
     data, codec = out / "data", out / "codec"
@@ -48,8 +51,7 @@ def main():
         record("drawer-open-v3", data, 50, 64, seed=0, action_noise=0.1)
     if not codec.exists():
         fit_codec(data, codec)
-    config = json.loads((ROOT / "configs" / "demo_drawer_open.json").read_text())
-    steps = args.train_steps or config["steps"]
+    steps = args.train_steps or EARLIER_DEMO_STEPS
     env = Namespace(task="drawer-open-v3", image_size=64, episode_length=150)
     results = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else {}
     for mode in args.modes:
@@ -67,7 +69,10 @@ def main():
                     f"--output_dir={run_dir}",
                     f"--policy.vae_path={codec}",
                     # what this benchmark ran on, the prefix mode its variable
-                    *(f"--{k}={v}" for k, v in (EARLIER_DEMO | {"policy.prefix_conditioning": mode}).items()),
+                    *(
+                        f"--{k}={v}"
+                        for k, v in (EARLIER_DEMO | FLOAT32 | {"policy.prefix_conditioning": mode}).items()
+                    ),
                 ],
                 out / f"train_{mode}.log",
             )

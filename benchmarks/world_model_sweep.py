@@ -24,7 +24,7 @@ from lerobot_patchwam.commands.runner import bin_path
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.world_model.scoring import future_frame_metrics
 
-from .harness.peers import EARLIER_DEMO
+from .harness.peers import EARLIER_DEMO, FLOAT32
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,7 +65,7 @@ def main():
                 f"--save_freq={args.steps}",
                 f"--output_dir={run_dir}",
                 f"--policy.vae_path={codec}",
-                *(f"--{k}={v}" for k, v in EARLIER_DEMO.items()),  # what this benchmark ran on
+                *(f"--{k}={v}" for k, v in (EARLIER_DEMO | FLOAT32).items()),  # what this benchmark ran on
                 *VARIANTS[name],
             ]
             run(cmd, out / f"variant{i}.log")

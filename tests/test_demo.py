@@ -12,6 +12,7 @@ import pytest
 
 from lerobot_patchwam.commands.demo import TrainingProgress, parse_training_log
 from lerobot_patchwam.commands.runner import run_logged
+from lerobot_patchwam.core.precision import resolve_dtype
 from lerobot_patchwam.world_model.metrics import psnr, ssim
 
 pytestmark = pytest.mark.slow  # runs the real CLIs
@@ -111,6 +112,8 @@ def test_demo_writes_the_report(tmp_path):
     report = tmp_path / "demo" / "report"
     results = json.loads((report / "results.json").read_text())
     assert 0 <= results["success_rate"] <= 1 and results["zero_action_success_rate"] == 0
+    # the config's dtype `auto`, resolved as training resolved it on this machine, and said so
+    assert (results["dtype"], results["dtype_reason"]) == resolve_dtype("auto", "cpu")
     assert {"sampled_psnr", "mean_path_psnr", "copy_psnr", "copy_ssim"} <= set(results["world_model"])
     for name in (
         "report.md",
@@ -128,6 +131,7 @@ def test_demo_writes_the_report(tmp_path):
     assert "lerobot-train" in commands and "lerobot-eval" in commands and "patchwam-record" in commands
     text = (report / "report.md").read_text()
     assert "zero action" in text and "copy of the current frame" in text
+    assert f"computing in {results['dtype']} (dtype=auto: " in text
     assert list((tmp_path / "demo" / "eval" / "videos").rglob("*.mp4"))
     assert "training: update 2/2  loss" in proc.stdout  # the progress line on the terminal
     card = (

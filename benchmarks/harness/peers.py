@@ -34,6 +34,10 @@ EARLIER_DEMO = {
     "policy.num_inference_steps": "5",
     "policy.n_action_steps": "2",
 }
+EARLIER_DEMO_STEPS = 1300  # its updates, before the sweep's 850 in 17 minutes led to 800
+# Every benchmark's PatchWAM computes in float32, as the peers do (LeRobot's ``use_amp`` off) and as
+# every published table was measured; the demo's configuration says ``auto``.
+FLOAT32 = {"policy.dtype": "float32"}
 
 
 # Two easy, two medium and two hard tasks of LeRobot's MetaWorld difficulty groups, and Fetch.
@@ -237,6 +241,7 @@ def train_command(
         flags |= {"policy.device": "cpu", "policy.push_to_hub": "false", "log_freq": "50"}
     elif model == "PatchWAM":
         flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
+        flags |= FLOAT32
         frame = patchwam_frame(args.image_size, getattr(args, "cameras", ""), task)
         flags |= {"policy.image_size": compact(frame.image_size)}
         flags |= {"policy.camera_row_heights": compact(frame.row_heights)} if frame.row_heights else {}

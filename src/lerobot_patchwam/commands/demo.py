@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from ..checkpoint.model_card import add_evaluation
+from ..core.precision import resolve_dtype
 from ..sim.baselines import zero_action_success
 from ..sim.record import record
 from ..world_model.scoring import future_frame_metrics
@@ -119,7 +120,8 @@ def write_report(report: Path, results: dict) -> None:
         f"# PatchWAM demo: {r['task']}",
         "",
         f"Trained the `{r['preset']}` preset for {r['steps']} updates (batch {r['batch_size']}) on "
-        f"{r['episodes']} scripted-expert episodes ({r['frames']} frames, {r['image_size']}x{r['image_size']}).",
+        f"{r['episodes']} scripted-expert episodes ({r['frames']} frames, {r['image_size']}x{r['image_size']}), "
+        f"computing in {r['dtype']} ({r['dtype_reason']}).",
         "",
         "## Control",
         "",
@@ -232,6 +234,8 @@ def main(argv: list[str] | None = None) -> None:
     progress.close()
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     rows = parse_training_log(train_log, log_freq)
+    saved = json.loads((checkpoint / "config.json").read_text())
+    dtype, dtype_reason = resolve_dtype(saved["dtype"], saved["device"])  # `auto` as training chose
     if rows:
         plot_learning_curve(rows, report / "learning_curve.png")
     t_train = time.time()
@@ -275,6 +279,8 @@ def main(argv: list[str] | None = None) -> None:
         "preset": train_cfg["policy"].get("preset"),
         "steps": steps,
         "batch_size": batch_size,
+        "dtype": dtype,
+        "dtype_reason": dtype_reason,
         "episodes": data["episodes"],
         "frames": data["frames"],
         "image_size": args.image_size,

@@ -170,7 +170,8 @@ class PatchWAMConfig(PreTrainedConfig):
             in float32 elsewhere, where bf16 runs slower; the model logs which it chose
             (``core/precision.py``; ``benchmarks/RESULTS.md``, "bf16 on a CPU with AMX"). The saved
             config keeps ``auto``, so a checkpoint chooses again on each machine. The CPU presets
-            keep float32, the dtype their published results were measured in. Paper: bfloat16.
+            keep float32, the dtype their published results were measured in (the demo's config
+            sets ``auto``). Paper: bfloat16.
 
     Every numeric field is checked when the config is built (at parse time), naming its flag.
 
