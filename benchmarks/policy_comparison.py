@@ -75,6 +75,7 @@ from lerobot_patchwam.commands.fit_codec import fit_codec
 from lerobot_patchwam.sim.libero import require_libero
 from lerobot_patchwam.sim.record import longest_demonstrations
 from lerobot_patchwam.sim.tasks import MT10_TASKS, is_libero, resolve_tasks
+from lerobot_patchwam.world_model.scoring import future_frame_metrics
 
 from .harness.comparison_report import (
     finish,
@@ -105,6 +106,9 @@ from .harness.stats import wilson_interval
 from .harness.training import train
 
 TABLE_SEED = 7000  # the evaluation seeds of the comparison's table: 7000-7019, used by no tuning
+# ``--world-model``: the held-out episodes PatchWAM's future frames are scored on, recorded as the
+# demo records its own (seeds 100000+, no action noise), beside the training data
+HELDOUT_EPISODES, HELDOUT_SEED = 5, 100_000
 # MT10's tasks that share an object: in a scene with it half open (``--env.start_halfway``) either can
 # be done, so a policy told its partner's instruction there shows whether it does the told task.
 PARTNER = {
@@ -115,10 +119,33 @@ PARTNER = {
 }
 
 
-def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args, upsample=1) -> list[dict]:
+def world_model_scores(run_dir: Path, training: dict, heldout: Path) -> dict[int, dict]:
+    """PatchWAM's frame 16 steps ahead at each kept checkpoint (the final one and the learning
+    curve's), scored on ``heldout`` against the real frame and against copying the current one, per
+    view where there are several (``future_frame_metrics``) -> {update: scores}. Kept in
+    ``world_model.json`` as each is scored, so a resumed run scores none twice; the final
+    checkpoint's predictions beside the real frames in ``future_frames.png``."""
+    path = run_dir / "world_model.json"
+    done = {int(k): v for k, v in json.loads(path.read_text()).items()} if path.exists() else {}
+    checkpoints = training["checkpoints"]
+    for c in checkpoints:
+        if c["step"] not in done:
+            preview = run_dir / "future_frames.png" if c is checkpoints[-1] else None
+            done[c["step"]] = future_frame_metrics(
+                Path(c["path"]) / "pretrained_model", heldout, preview_path=preview
+            )
+            path.write_text(json.dumps(done, indent=1))
+    return done
+
+
+def run_model(
+    model, seed, data, codec, run_dir, eval_tasks, wrong, args, upsample=1, heldout=None
+) -> list[dict]:
     """Train one model, evaluate its final (and curve) checkpoints on each task -> result rows;
-    ``upsample``: ``data`` was recorded enlarged by it, and the env shows its frames so."""
+    ``upsample``: ``data`` was recorded enlarged by it, and the env shows its frames so;
+    ``heldout``: PatchWAM's future frames are scored on these episodes at each checkpoint."""
     training = train(model, data, codec, run_dir, seed, args, task=eval_tasks[0])
+    scores = world_model_scores(run_dir, training, heldout) if heldout and model == "PatchWAM" else {}
     longest = longest_demonstrations(data)
     enlarged = (f"--env.upsample={upsample}",) if upsample != 1 else ()
     rows = []
@@ -148,6 +175,8 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args, upsamp
                 where = eval_dir(run_dir, task, instruction, c["step"])
                 res = evaluated(model_dir, where, env, args, episodes, enlarged + extra)
                 curve.append({"minutes": c["elapsed_s"] / 60, "updates": c["step"], **res})
+                if c["step"] in scores:
+                    curve[-1]["world_model"] = scores[c["step"]]
                 print(
                     f"{model} seed {seed} {task} ({instruction} instruction) update {c['step']}: "
                     f"{100 * res['success']:.0f}%",
@@ -178,6 +207,8 @@ def run_model(model, seed, data, codec, run_dir, eval_tasks, wrong, args, upsamp
                     "machine": training.get("machine"),
                 }
             )
+            if "world_model" in final:
+                rows[-1]["world_model"] = final["world_model"]
     return rows
 
 
@@ -264,6 +295,12 @@ def main(argv: list[str] | None = None):
     )
     p.add_argument("--peer-flags", nargs="*", default=[], help="MODEL:--key=value (patchwam, act, diffusion)")
     p.add_argument(
+        "--world-model",
+        action="store_true",
+        help="also score PatchWAM's future frame at every checkpoint evaluated (PSNR/SSIM against "
+        "copying the current frame, per view) on held-out episodes recorded beside the data",
+    )
+    p.add_argument(
         "--report-only", action="store_true", help="write the tables of the finished runs, run nothing"
     )
     p.add_argument(
@@ -337,6 +374,16 @@ def main(argv: list[str] | None = None):
     for name, tasks in groups:
         options = {"action_noise": args.action_noise, "cameras": args.cameras}
         data = recording(out / "data" / name, tasks, args.episodes, args.image_size, **options)
+        heldout = None
+        if args.world_model:
+            heldout = recording(
+                out / "data" / f"{name}-heldout",
+                tasks,
+                HELDOUT_EPISODES,
+                args.image_size,
+                seed=HELDOUT_SEED,
+                cameras=args.cameras,
+            )
         codec = out / "codec" / name
         if not codec.exists():
             frame = patchwam_frame(args.image_size, args.cameras, tasks[0])
@@ -348,7 +395,9 @@ def main(argv: list[str] | None = None):
                 run_dir = run_dir_of(out, name, model, seed)
                 if (run_dir / "restored.json").exists():
                     continue  # reported as it was (``restore``)
-                rows = run_model(model, seed, model_data, codec, run_dir, tasks, args.multitask, args, up)
+                rows = run_model(
+                    model, seed, model_data, codec, run_dir, tasks, args.multitask, args, up, heldout
+                )
                 finish(run_dir, rows)
                 write_results(out, finished_rows(out), args)
     print((out / "results.md").read_text())

@@ -324,6 +324,46 @@ def test_multitask_trains_one_model_and_evaluates_it_per_task_and_with_the_wrong
 
 
 @pytest.mark.slow
+def test_the_world_model_is_scored_at_every_patchwam_checkpoint_once_on_held_out_episodes(
+    tmp_path, monkeypatch
+):
+    scored = []
+
+    def score(checkpoint, heldout, preview_path=None):
+        scored.append((Path(checkpoint).parent.name, Path(heldout), preview_path))
+        base = int(Path(checkpoint).parent.name) / 10  # 10 at update 100, 20 at 200
+        names = ("sampled", "mean_path", "copy")
+        return {f"{n}_{m}": base + i for i, n in enumerate(names) for m in ("psnr", "ssim")}
+
+    monkeypatch.setattr(policy_comparison, "future_frame_metrics", score)
+    argv = ["--output", str(tmp_path), "--tasks", "reach-v3", "--episodes", "1", "--image-size", "32"]
+    argv += ["--budget-minutes", "0.5", "--eval-every-minutes", "0.2", "--seeds", "0", "--eval-episodes", "2"]
+    argv += ["--models", "PatchWAM", "ACT", "--world-model"]
+    run_comparison(argv, monkeypatch, FakeCLIs())
+    # PatchWAM's two checkpoints, ACT's none, on episodes recorded apart from the training data
+    run_dir = tmp_path / "runs" / "reach-v3" / "PatchWAM_seed0"
+    assert [(c, h) for c, h, _ in scored] == [("000100", tmp_path / "data" / "reach-v3-heldout")] + [
+        ("000200", tmp_path / "data" / "reach-v3-heldout")
+    ]
+    assert [p for *_, p in scored] == [None, run_dir / "future_frames.png"]  # the final one's preview
+    heldout = LeRobotDataset("local/heldout", root=tmp_path / "data" / "reach-v3-heldout")
+    assert heldout.num_episodes == policy_comparison.HELDOUT_EPISODES
+    rows = json.loads((tmp_path / "results.json").read_text())["rows"]
+    patchwam = next(r for r in rows if r["model"] == "PatchWAM")
+    assert [c["world_model"]["mean_path_psnr"] for c in patchwam["curve"]] == [11.0, 21.0]
+    assert patchwam["world_model"]["copy_ssim"] == 22.0
+    assert not any("world_model" in r for r in rows if r["model"] == "ACT")
+    md = (tmp_path / "results.md").read_text()
+    assert "| reach-v3 | 0 | 10 | 200 | 20.00 / 20.000 | 21.00 / 21.000 | 22.00 / 22.000 | - |" in md
+    scored.clear()  # resumed: every checkpoint was scored already
+    run_comparison(argv, monkeypatch, FakeCLIs())
+    assert (
+        scored == []
+        and "| reach-v3 | 0 | 5 | 100 | 10.00 / 10.000 |" in (tmp_path / "results.md").read_text()
+    )
+
+
+@pytest.mark.slow
 def test_the_told_task_check_evaluates_each_pair_half_open_told_its_own_and_its_partners_instruction(
     tmp_path, monkeypatch
 ):

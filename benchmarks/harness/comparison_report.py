@@ -276,6 +276,7 @@ def write_results(
         )
     lines += difference_lines(diffs)
     lines += grasp_lines(rows)
+    lines += world_model_lines(rows)
     lines += [
         "",
         f"The zero action on the same {args.eval_episodes} seeds and episode lengths (what a task gives for nothing):",
@@ -390,6 +391,43 @@ def grasp_lines(rows: list[dict]) -> list[str]:
             f"| {r['task']} | {r['model']} | {r['seed']} | {sum(e['success'] for e in eps)}/{n} | "
             f"{grasped}/{n} | {lifted}/{n} | {missed}/{n} |"
         )
+    return lines
+
+
+def world_model_lines(rows: list[dict]) -> list[str]:
+    """PatchWAM's future frame at each scored checkpoint of each run (``--world-model``): PSNR / SSIM
+    sampled as the policy samples, by the mean path, and of copying the current frame; with several
+    cameras, each view's mean path against its copy. A run evaluated on several tasks (or
+    instructions) is listed once: its checkpoints are scored once."""
+    runs, seen = [], set()
+    for r in rows:
+        key = (r["model"], r["seed"], json.dumps(r.get("train_command")))
+        if any("world_model" in c for c in r.get("curve", [])) and key not in seen:
+            seen.add(key)
+            runs.append(r)
+    if not runs:
+        return []
+    lines = [
+        "",
+        "PatchWAM's frame 16 steps ahead on held-out episodes, PSNR (dB) / SSIM (the copy: the current frame):",
+        "",
+        "| task | seed | minutes | updates | sampled | mean path | copy | per view: mean path (copy) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def pair(s: dict, name: str) -> str:
+        return f"{s[name + '_psnr']:.2f} / {s[name + '_ssim']:.3f}"
+
+    for r in runs:
+        for c in (c for c in r["curve"] if "world_model" in c):
+            s = c["world_model"]
+            views = "; ".join(
+                f"{v}: {pair(x, 'mean_path')} ({pair(x, 'copy')})" for v, x in s.get("views", {}).items()
+            )
+            lines.append(
+                f"| {r['task']} | {r['seed']} | {c['minutes']:.0f} | {c['updates']} | {pair(s, 'sampled')} | "
+                f"{pair(s, 'mean_path')} | {pair(s, 'copy')} | {views or '-'} |"
+            )
     return lines
 
 
