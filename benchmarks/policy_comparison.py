@@ -61,7 +61,8 @@ The tables gather every finished run under ``--output``, so two processes given 
 (one per core) can share one output folder. ``--restore`` reports an earlier ``results.json``'s runs
 as finished (a fresh checkout adds runs to a published table); ``--versus`` sets every run beside
 the same run of another variant's ``results.json`` (e.g. other ``--peer-flags``). Both are refused
-where the file's protocol differs.
+where the file's protocol differs, and ``--restore`` also where its runs trained with other flags
+(``--settings``, ``--peer-flags``) than this comparison gives each model.
 """
 
 from __future__ import annotations

@@ -431,6 +431,17 @@ def test_a_published_results_file_restores_its_runs_and_only_under_the_same_prot
     with pytest.raises(SystemExit, match=r"another protocol \(budget_minutes 0.5 there, 17.0 here\)"):
         run_comparison([*other, "--report-only"], monkeypatch, fake)
     assert not (tmp_path / "c" / "runs").exists()
+    # so are runs trained with other settings: as the file records them, and as each row's command ran
+    tuned = ["--output", str(tmp_path / "d"), *argv, "--peer-flags", "act:--optimizer.lr=3e-4"]
+    with pytest.raises(SystemExit, match=r"other settings \(act --optimizer.lr None there, 3e-4 here; "):
+        run_comparison([*tuned, "--restore", str(published), "--report-only"], monkeypatch, fake)
+    unrecorded = json.loads(published.read_text())
+    del unrecorded["args"]["flags"]
+    unrecorded["args"]["settings"] = "sweep.json"  # a sweep's choice, from before the flags were kept
+    (tmp_path / "unrecorded.json").write_text(json.dumps(unrecorded))
+    with pytest.raises(SystemExit, match=r"\(ACT seed 0 on reach-v3 ran without --optimizer.lr=3e-4\)"):
+        run_comparison([*tuned, "--restore", str(tmp_path / "unrecorded.json")], monkeypatch, fake)
+    assert not (tmp_path / "d" / "runs").exists()
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@ from pathlib import Path
 from lerobot_patchwam.sim.tasks import MT10_TASKS
 
 from .evaluation import block_success, eval_dir, median_max_reward, zero_action
-from .peers import MODELS, PEERS, SAVE_EVERY, TASKS
+from .peers import MODELS, PEERS, POLICY_TYPES, SAVE_EVERY, TASKS, UPSAMPLE, parse_flags
 from .plots import save_figure, success_axes
 from .rerun import redo_line, redone, restore_log
 from .stats import bootstrap_difference, pct, percent, pooled, verdict, wilson_interval
@@ -43,6 +43,34 @@ PROTOCOL = (
     "cameras",
 )
 PROTOCOL_DEFAULTS = {"cameras": ""}  # what a results.json made before the setting existed ran
+
+
+def same_flags(results: Path, earlier: dict, args) -> None:
+    """Refused (``SystemExit`` naming each difference) where an earlier comparison's runs trained
+    with other ``lerobot-train`` flags than this one gives each model (its ``--settings`` choice under
+    its ``--peer-flags``): as the file records them, and as each row's own command ran them."""
+    theirs = earlier["args"].get("flags")
+    if theirs is None and not earlier["args"].get("settings"):  # from before the flags were kept
+        theirs = parse_flags(earlier["args"].get("peer_flags") or [])
+    differ = []
+    if theirs is not None and theirs != args.flags:
+        differ = [
+            f"{policy} --{k} {theirs.get(policy, {}).get(k)} there, {mine.get(k)} here"
+            for policy, mine in args.flags.items()
+            for k in sorted(set(mine) | set(theirs.get(policy, {})))
+            if theirs.get(policy, {}).get(k) != mine.get(k)
+        ]
+    for r in earlier["rows"]:
+        ran = set(r.get("train_command") or ())
+        flags = args.flags[POLICY_TYPES[r["model"]]].items()
+        missing = [f"--{k}={v}" for k, v in flags if k != UPSAMPLE and f"--{k}={v}" not in ran]
+        if ran and missing:
+            differ.append(f"{r['model']} seed {r['seed']} on {r['task']} ran without {' '.join(missing)}")
+    if differ:
+        raise SystemExit(
+            f"--restore {results}: its runs trained with other settings ({'; '.join(dict.fromkeys(differ))}); "
+            "pass the same --settings and --peer-flags, or another --output, so that one table holds one setting."
+        )
 
 
 def run_dir_of(out: Path, group: str, model: str, seed: int) -> Path:
@@ -107,6 +135,7 @@ def restore(out: Path, results: Path, args) -> int:
     checkpoints: it is reported as it was and never trained or evaluated again. Refused where the
     file's protocol (``PROTOCOL``) differs from this comparison's. Returns the runs restored."""
     earlier = same_protocol(results, args, "--restore")
+    same_flags(results, earlier, args)
     rows = earlier["rows"]
     restore_log(out, earlier.get("redo", []))
     runs: dict[Path, list[dict]] = {}
@@ -232,7 +261,7 @@ def write_results(
                 }
     lengths = {r["task"]: r["episode_length"] for r in rows}
     floor = floor if floor is not None else {t: zero_action(out, t, n, args) for t, n in lengths.items()}
-    settings = {k: v for k, v in vars(args).items() if k != "flags"} | {"output": str(out)}
+    settings = vars(args) | {"output": str(out)}
     diffs = differences(rows)
     (out / "results.json").write_text(
         json.dumps(
