@@ -34,7 +34,8 @@ EARLIER_DEMO = {
     "policy.num_inference_steps": "5",
     "policy.n_action_steps": "2",
 }
-EARLIER_DEMO_STEPS = 1300  # its updates (pinned here, so the benchmark stays as published if the demo changes)
+# its updates, pinned here so that the benchmarks on it stay as published if the demo changes
+EARLIER_DEMO_STEPS = 1300
 # Every benchmark's PatchWAM computes in float32, as the peers do (LeRobot's ``use_amp`` off) and as
 # every published table was measured; the demo's configuration says ``auto``.
 FLOAT32 = {"policy.dtype": "float32"}
