@@ -483,6 +483,7 @@ def test_every_model_runs_the_sweeps_choice_on_every_seed_and_the_differences_ha
 ):
     sweep = tmp_path / "sweep.json"
     chosen = {"optimizer.lr": "3e-4", "scheduler.type": "wall_clock_cosine", "scheduler.budget_s": "1020.0"}
+    chosen["batch_size"] = "32"
     sweep.write_text(
         json.dumps({"chosen": {"ACT": {"setting": "lr 3e-4", "score": [1, 1], "flags": chosen}}})
     )
@@ -517,6 +518,7 @@ def test_every_model_runs_the_sweeps_choice_on_every_seed_and_the_differences_ha
     assert d["pooled"]["runs"] == [2, 2] and d["pooled"]["episodes"] == [16, 16]
     md = (tmp_path / "out" / "results.md").read_text()
     assert "| reach-v3 | +50 (" in md and "Against ACT: ahead on reach-v3; pooled, ahead." in md
+    assert "per training on one core, batch PatchWAM 8, ACT 32;" in md  # each model's own batch
     # a sweep that has chosen nothing is refused by name
     sweep.write_text(json.dumps({"chosen": {}}))
     with pytest.raises(SystemExit, match="chosen no setting yet"):

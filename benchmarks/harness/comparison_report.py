@@ -233,6 +233,19 @@ def difference_lines(diffs: dict[str, dict[str, dict]], reference: str = "PatchW
     return lines
 
 
+def batch_sizes(rows: list[dict], args) -> str:
+    """Each model's batch as its runs' ``lerobot-train`` commands set it (a setting may choose its own),
+    else ``--batch-size``: "8", or "PatchWAM 8, ACT 32" where they differ."""
+    sizes = {r["model"]: str(args.batch_size) for r in rows}
+    for r in rows:
+        for flag in r.get("train_command") or ():
+            if flag.startswith("--batch_size="):
+                sizes[r["model"]] = flag.split("=", 1)[1]
+    if len(set(sizes.values())) <= 1:
+        return str(args.batch_size) if not sizes else next(iter(sizes.values()))
+    return ", ".join(f"{m} {b}" for m, b in sizes.items())
+
+
 def write_results(
     out: Path, rows: list[dict], args, floor: dict[str, float] | None = None, redo: list[dict] | None = None
 ) -> None:
@@ -280,7 +293,7 @@ def write_results(
         )
     )
     lines = [
-        f"{args.budget_minutes} min of wall clock per training on one core, batch {args.batch_size}; "
+        f"{args.budget_minutes} min of wall clock per training on one core, batch {batch_sizes(rows, args)}; "
         f"{args.eval_episodes} evaluation episodes per task from seed {args.eval_seed}; 95% Wilson intervals",
         "",
         "| task | difficulty | model | seed | instruction | success | median max reward | updates | train (min) | eval (min) | saved params | chunk (s) |",
