@@ -9,7 +9,7 @@ from pathlib import Path
 from lerobot_patchwam.sim.tasks import MT10_TASKS
 
 from .evaluation import block_success, eval_dir, median_max_reward, zero_action
-from .peers import MODELS, PEERS, POLICY_TYPES, SAVE_EVERY, TASKS, UPSAMPLE, parse_flags
+from .peers import MODELS, PEERS, POLICY_TYPES, SAVE_EVERY, TASKS, parse_flags, training_flags
 from .plots import save_figure, success_axes
 from .rerun import redo_line, redone, restore_log
 from .stats import bootstrap_difference, pct, percent, pooled, verdict, wilson_interval
@@ -62,8 +62,8 @@ def same_flags(results: Path, earlier: dict, args) -> None:
         ]
     for r in earlier["rows"]:
         ran = set(r.get("train_command") or ())
-        flags = args.flags[POLICY_TYPES[r["model"]]].items()
-        missing = [f"--{k}={v}" for k, v in flags if k != UPSAMPLE and f"--{k}={v}" not in ran]
+        flags = training_flags(args, POLICY_TYPES[r["model"]]).items()
+        missing = [f"--{k}={v}" for k, v in flags if f"--{k}={v}" not in ran]
         if ran and missing:
             differ.append(f"{r['model']} seed {r['seed']} on {r['task']} ran without {' '.join(missing)}")
     if differ:
@@ -241,9 +241,9 @@ def batch_sizes(rows: list[dict], args) -> str:
         for flag in r.get("train_command") or ():
             if flag.startswith("--batch_size="):
                 sizes[r["model"]] = flag.split("=", 1)[1]
-    if len(set(sizes.values())) <= 1:
-        return str(args.batch_size) if not sizes else next(iter(sizes.values()))
-    return ", ".join(f"{m} {b}" for m, b in sizes.items())
+    if len(set(sizes.values())) > 1:
+        return ", ".join(f"{m} {b}" for m, b in sizes.items())
+    return next(iter(sizes.values()), str(args.batch_size))
 
 
 def write_results(

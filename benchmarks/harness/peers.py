@@ -147,6 +147,12 @@ def upsample_of(model: str, flags: dict[str, str]) -> int:
     return up
 
 
+def training_flags(args, policy_type: str) -> dict[str, str]:
+    """The ``lerobot-train`` flags this comparison's setting gives a policy type (its ``--settings``
+    choice under its ``--peer-flags``), without ``UPSAMPLE``, which sets the recording instead."""
+    return {k: v for k, v in args.flags[policy_type].items() if k != UPSAMPLE}
+
+
 def recording(root: Path, tasks, episodes: int, image_size: int, upsample: int = 1, **options) -> Path:
     """The demonstrations of ``tasks`` at ``root`` (``record``ed at the first call, ``options``
     passed on), or with ``upsample`` the same episodes (the same seeds and noise) enlarged by it,
@@ -261,7 +267,7 @@ def train_command(
         "seed": str(seed),
         "output_dir": str(run_dir / "train"),
     }
-    flags |= {k: v for k, v in args.flags[policy_type].items() if k != UPSAMPLE}
+    flags |= training_flags(args, policy_type)
     return [bin_path("lerobot-train"), *(f"--{k}={v}" for k, v in flags.items())]
 
 
