@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_patchwam.commands.runner import own_process_tmp
+
 from .harness.tiny import lerobot_train, train_args
 
 CAMERA_KEY = "observation.images.corner2"
@@ -184,6 +186,7 @@ def measure(ckpt: Path, repeats: int, workdir: Path) -> dict:
     }
 
 
+@own_process_tmp()
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", type=Path, default=None, help="a checkpoint folder (default: a tiny one)")
@@ -193,10 +196,6 @@ def main(argv: list[str] | None = None) -> None:
     output, here = args.output.resolve(), Path.cwd()
     with tempfile.TemporaryDirectory(prefix="async-roundtrip-") as tmp:
         workdir = Path(tmp)
-        # LeRobot leaves a file in the temporary directory each time it loads a policy config: keep
-        # them (this process's and the server's) in the folder that is removed at the end
-        (workdir / "tmp").mkdir()
-        os.environ["TMPDIR"] = tempfile.tempdir = str(workdir / "tmp")
         ckpt = (args.checkpoint or tiny_checkpoint(workdir)).resolve()
         os.chdir(workdir)  # LeRobot's client and server write ./logs
         try:

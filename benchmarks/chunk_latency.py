@@ -37,6 +37,7 @@ import torch
 from diffusers.models.attention_dispatch import _AttentionBackendRegistry
 
 import lerobot_patchwam  # noqa: F401  (registers the policy types)
+from lerobot_patchwam.commands.runner import own_process_tmp
 
 from .harness.peers import build, observation
 from .harness.timing import chunk_call, flops, matmul_rate
@@ -63,6 +64,7 @@ def timed_interleaved(calls: list, repeats: int) -> list[tuple[float, float]]:
     return [(float(np.percentile(t, 50)), float(np.percentile(t, 90))) for t in times]
 
 
+@own_process_tmp()
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--output", type=Path, default=Path("outputs/latency"))

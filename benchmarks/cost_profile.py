@@ -36,6 +36,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import lerobot_patchwam  # noqa: F401  (registers the policy and env types)
+from lerobot_patchwam.commands.runner import own_process_tmp
 
 
 class Timers:
@@ -337,6 +338,7 @@ def train_report(results: dict, args) -> str:
     return "\n".join(stage_table(title, results, TRAIN_ORDER, cell, "whole run (s)")) + "\n"
 
 
+@own_process_tmp()
 def main(argv: list[str] | None = None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--output", type=Path, default=Path("outputs/cost_profile"))

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import torch
 
+from lerobot_patchwam.commands.runner import own_process_tmp
+
 from .harness.tiny import (
     CAM,
     Warnings,
@@ -348,6 +350,7 @@ def table(before: list[dict], after: list[dict]) -> str:
     return "\n".join(rows)
 
 
+@own_process_tmp()
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--output", type=Path, default=Path("outputs/fault_probe.json"))

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_patchwam.commands.runner import own_process_tmp
+
 
 def chunks(policy, batch: dict, instruction: str, seed: int) -> torch.Tensor:
     """(B, n_action_steps, A) normalised actions for a preprocessed ``batch`` told ``instruction``,
@@ -103,6 +105,7 @@ def measure(checkpoint: Path, data: Path, frames: int, seed: int = 0) -> dict:
     }
 
 
+@own_process_tmp()
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", type=Path, required=True, help="a pretrained_model folder")

@@ -46,6 +46,7 @@ from peft import LoraConfig, get_peft_model
 from torch import nn
 from torch.autograd.graph import saved_tensors_hooks
 
+from lerobot_patchwam.commands.runner import own_process_tmp
 from lerobot_patchwam.training.adapters import default_peft_targets
 
 from . import memory_table
@@ -198,6 +199,7 @@ def lora_parameters(policy: nn.Module, model: nn.Module) -> dict:
     }
 
 
+@own_process_tmp()
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--output", type=Path, default=Path("benchmarks/results/lora_memory.json"))

@@ -73,6 +73,7 @@ from argparse import Namespace
 from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
+from lerobot_patchwam.commands.runner import own_process_tmp
 from lerobot_patchwam.sim.libero import require_libero
 from lerobot_patchwam.sim.record import longest_demonstrations
 from lerobot_patchwam.sim.tasks import MT10_TASKS, is_libero, resolve_tasks
@@ -243,6 +244,7 @@ def task_groups(names: list[str]) -> list[tuple[str, list[str]]]:
     return groups
 
 
+@own_process_tmp()
 def main(argv: list[str] | None = None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--output", type=Path, default=None)

@@ -62,6 +62,7 @@ from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
 from lerobot_patchwam.commands.mix import mix
+from lerobot_patchwam.commands.runner import own_process_tmp
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations, record
 from lerobot_patchwam.sim.tasks import MT10_TASKS
 
@@ -367,6 +368,7 @@ def report(results: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+@own_process_tmp()
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--output", type=Path, default=Path("outputs/pretraining"))

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 
 import lerobot_patchwam  # noqa: F401  (registers the policy types)
+from lerobot_patchwam.commands.runner import own_process_tmp
 
 from .chunk_latency import timed_interleaved
 from .harness.peers import build, observation
@@ -175,6 +176,7 @@ def robot(args) -> dict:
     return cells
 
 
+@own_process_tmp()
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -65,6 +65,7 @@ from argparse import Namespace
 from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
+from lerobot_patchwam.commands.runner import own_process_tmp
 from lerobot_patchwam.sim.record import evaluation_episode_length, longest_demonstrations
 
 from .harness.evaluation import episode_results, evaluated
@@ -391,6 +392,7 @@ def sweep(out: Path, args) -> None:
             print(f"{model}: the combined setting waits for every change's score on both tasks", flush=True)
 
 
+@own_process_tmp()
 def main(argv: list[str] | None = None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--output", type=Path, default=Path("outputs/tuning_sweep"))

@@ -20,7 +20,7 @@ import json
 from pathlib import Path
 
 from lerobot_patchwam.commands.fit_codec import fit_codec
-from lerobot_patchwam.commands.runner import bin_path
+from lerobot_patchwam.commands.runner import bin_path, own_process_tmp
 from lerobot_patchwam.commands.runner import run_logged as run
 from lerobot_patchwam.world_model.scoring import future_frame_metrics
 
@@ -38,6 +38,7 @@ VARIANTS = {
 }
 
 
+@own_process_tmp()
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--data", type=Path, required=True)

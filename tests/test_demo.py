@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from lerobot_patchwam.commands.demo import TrainingProgress, parse_training_log
-from lerobot_patchwam.commands.runner import run_logged
+from lerobot_patchwam.commands.runner import own_process_tmp, run_logged
 from lerobot_patchwam.core.precision import resolve_dtype
 from lerobot_patchwam.world_model.metrics import psnr, ssim
 
@@ -61,6 +61,26 @@ def test_a_command_run_leaves_nothing_in_the_temporary_folder(tmp_path):
     left = Path(run_logged([sys.executable, "-c", code], tmp_path / "x.log").strip())
     assert left.parent.parent == Path(tempfile.gettempdir())  # in a folder of the command's own
     assert not left.parent.exists()  # removed, with what it held, when the command ended
+
+
+def test_a_benchmark_main_leaves_nothing_of_lerobots_config_loading_in_the_temporary_folder(tmp_path):
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.policies.act.configuration_act import ACTConfig
+
+    ACTConfig().save_pretrained(tmp_path)
+    outer, outer_env = tempfile.gettempdir(), os.environ.get("TMPDIR")
+
+    @own_process_tmp()
+    def main():  # as a benchmark's main, which loads checkpoints in-process
+        assert Path(tempfile.gettempdir()).parent == Path(outer)
+        assert os.environ["TMPDIR"] == tempfile.gettempdir()
+        assert PreTrainedConfig.from_pretrained(tmp_path).type == "act"
+        return os.listdir(tempfile.gettempdir()), tempfile.gettempdir()
+
+    inside, private = main()
+    assert any(f.endswith(".json") for f in inside)  # LeRobot's file, written where main said
+    assert not Path(private).exists()  # and removed with the folder
+    assert tempfile.gettempdir() == outer and os.environ.get("TMPDIR") == outer_env  # set back
 
 
 def test_metrics_rank_predictions():

@@ -38,6 +38,29 @@ def own_tmp_env() -> Iterator[dict[str, str]]:
         yield {**cli_env(), "TMPDIR": tmp}
 
 
+@contextmanager
+def own_process_tmp() -> Iterator[str]:
+    """This process's temporary folder (``TMPDIR`` and ``tempfile.tempdir``) set to one of its own for
+    the block, removed at its end, then set back; usable as a decorator of a command's ``main``.
+
+    LeRobot's ``PreTrainedConfig.from_pretrained`` leaves a file in the temporary folder for every
+    config it loads in-process (``NamedTemporaryFile(delete=False)``, never removed): a benchmark that
+    loads a checkpoint per run (to time a chunk, to score future frames) would leave one or more a run.
+    The setting is process-wide, so this is for a command's main thread, not for a library call that
+    another thread could overlap."""
+    before = os.environ.get("TMPDIR"), tempfile.tempdir
+    with tempfile.TemporaryDirectory(prefix="patchwam-run-") as tmp:
+        os.environ["TMPDIR"] = tempfile.tempdir = tmp
+        try:
+            yield tmp
+        finally:
+            if before[0] is None:
+                os.environ.pop("TMPDIR", None)
+            else:
+                os.environ["TMPDIR"] = before[0]
+            tempfile.tempdir = before[1]
+
+
 def run_logged(args: list[str], log_file: Path, on_line: Callable[[str], None] | None = None) -> str:
     """Run ``args`` with stdout and stderr in ``log_file``; return the output, or raise naming the log.
 
