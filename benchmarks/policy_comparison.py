@@ -266,6 +266,13 @@ def main(argv: list[str] | None = None):
         help="cameras recorded and evaluated (e.g. corner2,gripperPOV: the scene and a wrist view; "
         "PatchWAM composes them as the paper does); default: the env's one camera",
     )
+    p.add_argument(
+        "--lower-row-height",
+        type=int,
+        default=None,
+        help="with several cameras: the height of PatchWAM's row of the views below the first "
+        "(the wrist view; default half of --image-size, the paper's layout)",
+    )
     p.add_argument("--budget-minutes", type=float, default=17.0, help="wall clock per training")
     p.add_argument("--eval-every-minutes", type=float, default=None, help="learning-curve spacing")
     p.add_argument("--batch-size", type=int, default=8)
@@ -389,7 +396,7 @@ def main(argv: list[str] | None = None):
             )
         codec = out / "codec" / name
         if not codec.exists():
-            frame = patchwam_frame(args.image_size, args.cameras, tasks[0])
+            frame = patchwam_frame(args.image_size, args.cameras, tasks[0], args.lower_row_height)
             fit_codec(data, codec, args.patch_size, args.token_dim, **frame._asdict())
         for model in args.models:
             up = upsample_of(model, args.flags[POLICY_TYPES[model]])

@@ -648,3 +648,25 @@ def test_the_published_tuned_table_rebuilds_from_its_file_as_results_md_reports_
         seeds = [e["seed"] for e in r["per_episode"]]
         assert seeds == list(range(policy_comparison.TABLE_SEED, policy_comparison.TABLE_SEED + 20))
         assert r["train_command"][0] == "lerobot-train" and r["machine"]["fp32_gflops"] > 0
+
+
+def test_patchwam_composes_two_cameras_in_the_papers_layout_or_with_a_taller_lower_row():
+    from argparse import Namespace
+
+    def frame_flags(**kw):
+        args = Namespace(image_size=64, batch_size=8, flags={"patchwam": {}}, **kw)
+        cmd = peers.train_command("PatchWAM", Path("d"), Path("c"), Path("r"), 0, args, task="pick-place-v3")
+        return [a for a in cmd if a.startswith(("--policy.image_size", "--policy.camera_row_heights"))]
+
+    assert frame_flags() == ["--policy.image_size=[64,64]"]  # one camera: the square frame
+    two = "corner2,gripperPOV"
+    assert frame_flags(cameras=two) == [
+        "--policy.image_size=[96,64]",
+        "--policy.camera_row_heights=[64,32]",
+    ]  # the scene over the wrist view at half height
+    assert frame_flags(cameras=two, lower_row_height=64) == [
+        "--policy.image_size=[128,64]",
+        "--policy.camera_row_heights=[64,64]",
+    ]
+    assert peers.patchwam_frame(64, two, "pick-place-v3", 64) == peers.Frame([128, 64], [64, 64])
+    assert "lower_row_height" in comparison_report.PROTOCOL  # a folder's runs keep to one layout

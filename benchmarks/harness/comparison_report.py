@@ -41,8 +41,12 @@ PROTOCOL = (
     "eval_episodes",
     "eval_seed",
     "cameras",
+    "lower_row_height",
 )
-PROTOCOL_DEFAULTS = {"cameras": ""}  # what a results.json made before the setting existed ran
+PROTOCOL_DEFAULTS = {
+    "cameras": "",
+    "lower_row_height": None,
+}  # what a results.json made before the setting existed ran
 
 
 def same_flags(results: Path, earlier: dict, args) -> None:

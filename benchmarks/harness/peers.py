@@ -209,16 +209,18 @@ class Frame(NamedTuple):
     camera_layout: list[list[str]] | None = None
 
 
-def patchwam_frame(image_size: int, cameras: str = "", task: str = "") -> Frame:
+def patchwam_frame(image_size: int, cameras: str = "", task: str = "", below: int | None = None) -> Frame:
     """PatchWAM's composed image for the recorded cameras (``--cameras``): the square frame, or
     with several cameras the paper's layout, the first at full size over the others side by side at
-    half height (64: a 64 x 64 scene over a 32 x 64 wrist view); on LIBERO, whose recordings hold
-    the agent and wrist views, the paper's LIBERO layout, the two side by side at full size."""
+    half height (64: a 64 x 64 scene over a 32 x 64 wrist view), or ``below`` rows high; on LIBERO,
+    whose recordings hold the agent and wrist views, the paper's LIBERO layout, the two side by side
+    at full size."""
     if is_libero(task):
         return Frame([image_size, 2 * image_size], camera_layout=[list(LIBERO_CAMERAS)])
     if len([c for c in cameras.split(",") if c.strip()]) <= 1:
         return Frame([image_size, image_size])
-    return Frame([image_size + image_size // 2, image_size], [image_size, image_size // 2])
+    below = below or image_size // 2
+    return Frame([image_size + below, image_size], [image_size, below])
 
 
 def compact(value) -> str:
@@ -249,7 +251,9 @@ def train_command(
     elif model == "PatchWAM":
         flags |= {"config_path": str(PATCHWAM_CONFIG), "policy.vae_path": str(codec)}
         flags |= FLOAT32
-        frame = patchwam_frame(args.image_size, getattr(args, "cameras", ""), task)
+        frame = patchwam_frame(
+            args.image_size, getattr(args, "cameras", ""), task, getattr(args, "lower_row_height", None)
+        )
         flags |= {"policy.image_size": compact(frame.image_size)}
         flags |= {"policy.camera_row_heights": compact(frame.row_heights)} if frame.row_heights else {}
         flags |= {"policy.camera_layout": compact(frame.camera_layout)} if frame.camera_layout else {}
