@@ -632,9 +632,10 @@ def test_the_bootstrap_interval_widens_with_the_spread_between_training_seeds():
         stats.bootstrap_difference({"t": [[1.0], [1.0, 0.0]]}, floor)
 
 
-def test_the_published_tuned_table_rebuilds_from_its_file_as_results_md_reports_it(tmp_path):
+@pytest.mark.parametrize("name", ["policy_comparison_tuned.json", "grasp_curves_2cam.json"])
+def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(tmp_path, name):
     root = Path(__file__).parents[1]
-    published = root / "benchmarks" / "results" / "policy_comparison_tuned.json"
+    published = root / "benchmarks" / "results" / name
     policy_comparison.main(["--output", str(tmp_path), "--report-only", "--from", str(published)])
     table = [
         line
@@ -644,9 +645,11 @@ def test_the_published_tuned_table_rebuilds_from_its_file_as_results_md_reports_
     results = (root / "benchmarks" / "RESULTS.md").read_text()
     assert len(table) > 10 and [line for line in table if line not in results] == []
     # every row keeps its evaluation's episodes, on the table's own seeds, and the command that trained it
+    first = json.loads(published.read_text())["args"]["eval_seed"]
+    assert name != "policy_comparison_tuned.json" or first == policy_comparison.TABLE_SEED
     for r in json.loads(published.read_text())["rows"]:
         seeds = [e["seed"] for e in r["per_episode"]]
-        assert seeds == list(range(policy_comparison.TABLE_SEED, policy_comparison.TABLE_SEED + 20))
+        assert seeds == list(range(first, first + 20))
         assert r["train_command"][0] == "lerobot-train" and r["machine"]["fp32_gflops"] > 0
 
 
