@@ -10,7 +10,7 @@ order to run them. Each core of ``--cores`` takes the next line and runs
 (``taskset``, ``OMP_NUM_THREADS=1``, ``MUJOCO_GL=egl``), its output in ``OUTPUT/pieces/``; the
 comparison itself keeps to one kind of machine and reuses what is finished, so the same call on a
 fresh clone (with ``--restore``) goes on where the last one stopped. A line whose run has finished
-(its ``rows.json``) is passed over. The first run of a task records its data and fits its codec; a
+(its ``rows.json``, or ``restored.json`` from ``--restore``) is passed over. The first run of a task records its data and fits its codec; a
 later run of the same task waits until that run's training has started, so that no recording runs
 twice or shares a core with a training. No run starts that would not end by ``--finish-by`` (a
 run's time: ``--run-minutes``), nor once ``OUTPUT/STOP`` exists; a run that fails stops every core
@@ -99,7 +99,9 @@ class Pieces:
         print(f"{datetime.datetime.now():%H:%M:%S} core {core}: {text}", flush=True)
 
     def finished(self, piece: Piece) -> bool:
-        return (run_dir_of(self.out, piece.task, piece.model, piece.seed) / "rows.json").exists()
+        """Its rows written, or reported from a published file (the comparison's ``--restore``)."""
+        run = run_dir_of(self.out, piece.task, piece.model, piece.seed)
+        return (run / "rows.json").exists() or (run / "restored.json").exists()
 
     def stopping(self) -> str | None:
         if self.failed:

@@ -53,9 +53,12 @@ def test_each_run_of_the_queue_runs_once_and_a_tasks_data_is_recorded_once(tmp_p
     out = tmp_path / "out"
     (out / "runs" / "a" / "ACT_seed1").mkdir(parents=True)
     (out / "runs" / "a" / "ACT_seed1" / "rows.json").write_text("[]")  # finished in an earlier call
+    (out / "runs" / "b" / "ACT_seed2").mkdir(parents=True)
+    (out / "runs" / "b" / "ACT_seed2" / "restored.json").write_text("{}")  # from a published file
     queue = tmp_path / "queue.txt"
     queue.write_text(
-        "# task | model | seed\na | PatchWAM | 0\na | Diffusion Policy | 0\na | ACT | 1\nb | PatchWAM | 0\na | ACT | 0\n"
+        "# task | model | seed\na | PatchWAM | 0\na | Diffusion Policy | 0\na | ACT | 1\nb | PatchWAM | 0\n"
+        "b | ACT | 2  # restored\na | ACT | 0\n"
     )
     pieces.main(
         ["--queue", str(queue), "--cores", "0", "1", "--", "--output", str(out), "--budget-minutes", "1"]
@@ -70,7 +73,7 @@ def test_each_run_of_the_queue_runs_once_and_a_tasks_data_is_recorded_once(tmp_p
     assert sorted(r["task"] for r in runs if r["recorded"]) == ["a", "b"]  # by one run each
     assert {r["core"] for r in runs} == {0, 1}
     printed = capsys.readouterr().out
-    assert "a | ACT | 1: finished, passed over" in printed
+    assert "a | ACT | 1: finished, passed over" in printed and "b | ACT | 2: finished, passed over" in printed
     assert (out / "pieces" / "a-Diffusion_Policy-0.log").exists()
 
 
@@ -120,3 +123,12 @@ def test_bad_queue_lines_and_arguments_are_refused_naming_the_fix(tmp_path):
         pieces.main(["--queue", str(queue), "--", "--budget-minutes", "17"])
     with pytest.raises(SystemExit, match="write a time of day as HH:MM"):
         pieces.main(["--queue", str(queue), "--finish-by", "2pm", "--", "--output", str(tmp_path)])
+
+
+def test_the_tuned_tables_queue_lists_its_63_runs_each_once():
+    from benchmarks.harness.peers import MODELS, TASKS
+
+    queue = Path(__file__).parents[1] / "benchmarks" / "queues" / "policy_comparison_tuned.txt"
+    runs = pieces.read_queue(queue)
+    assert len(runs) == len(set(runs)) == 63
+    assert set(runs) == {pieces.Piece(t, m, s) for t in TASKS for m in MODELS for s in (0, 1, 2)}
