@@ -10,9 +10,9 @@ order to run them. Each core of ``--cores`` takes the next line and runs
 (``taskset``, ``OMP_NUM_THREADS=1``, ``MUJOCO_GL=egl``), its output in ``OUTPUT/pieces/``; the
 comparison itself keeps to one kind of machine and reuses what is finished, so the same call on a
 fresh clone (with ``--restore``) goes on where the last one stopped. A line whose run has finished
-(its ``rows.json``, or ``restored.json`` from ``--restore``) is passed over. The first run of a task records its data and fits its codec; a
-later run of the same task waits until that run's training has started, so that no recording runs
-twice or shares a core with a training. No run starts that would not end by ``--finish-by`` (a
+(its ``rows.json``, or ``restored.json`` from ``--restore``) is passed over. The first run of a task
+records its data and fits its codec; a later run of the same task waits until that run's training
+has started, so that no recording runs twice or shares a core with a training. No run starts that would not end by ``--finish-by`` (a
 run's time: ``--run-minutes``), nor once ``OUTPUT/STOP`` exists; a run that fails stops every core
 from starting another, naming its log (a refused host or a crash would fail the same way again).
 """
@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import os
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import NamedTuple
+
+from lerobot_patchwam.commands.runner import cli_env
 
 from .harness.comparison_report import run_dir_of
 
@@ -138,7 +139,7 @@ class Pieces:
         while (piece := self.take(core)) and not self.failed:
             log = self.out / "pieces" / f"{piece.task}-{piece.model.replace(' ', '_')}-{piece.seed}.log"
             log.parent.mkdir(parents=True, exist_ok=True)
-            env = {**os.environ, "OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+            env = {**cli_env(), "OMP_NUM_THREADS": "1"}  # one thread a core, whatever the caller set
             self.say(core, f"starts {' | '.join(map(str, piece))}")
             with log.open("w") as f:
                 rc = subprocess.run(

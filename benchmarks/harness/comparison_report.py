@@ -43,10 +43,8 @@ PROTOCOL = (
     "cameras",
     "lower_row_height",
 )
-PROTOCOL_DEFAULTS = {
-    "cameras": "",
-    "lower_row_height": None,
-}  # what a results.json made before the setting existed ran
+# what a results.json made before the setting existed ran
+PROTOCOL_DEFAULTS = {"cameras": "", "lower_row_height": None}
 
 
 def same_flags(results: Path, earlier: dict, args) -> None:
