@@ -632,7 +632,9 @@ def test_the_bootstrap_interval_widens_with_the_spread_between_training_seeds():
         stats.bootstrap_difference({"t": [[1.0], [1.0, 0.0]]}, floor)
 
 
-@pytest.mark.parametrize("name", ["policy_comparison_tuned.json", "grasp_curves_2cam.json"])
+@pytest.mark.parametrize(
+    "name", ["policy_comparison_tuned.json", "grasp_curves_2cam.json", "grasp_curves_2cam_basketball.json"]
+)
 def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(tmp_path, name):
     root = Path(__file__).parents[1]
     published = root / "benchmarks" / "results" / name
