@@ -40,6 +40,9 @@ class Piece(NamedTuple):
     model: str
     seed: int
 
+    def __str__(self) -> str:
+        return f"{self.task} | {self.model} | {self.seed}"
+
 
 def read_queue(path: Path) -> list[Piece]:
     """The runs of ``path``, a ``TASK | MODEL | SEED`` a line; a clear error naming a bad line."""
@@ -95,6 +98,7 @@ class Pieces:
         self.lock = threading.Lock()
         self.preparing: dict[str, int] = {}  # task -> the core whose run records its data
         self.failed: list[str] = []
+        self.env = {**cli_env(), "OMP_NUM_THREADS": "1"}  # one thread a core, whatever the caller set
 
     def say(self, core: int, text: str) -> None:
         print(f"{datetime.datetime.now():%H:%M:%S} core {core}: {text}", flush=True)
@@ -116,7 +120,7 @@ class Pieces:
     def take(self, core: int) -> Piece | None:
         with self.lock:
             while self.left and self.finished(self.left[0]):
-                self.say(core, f"{' | '.join(map(str, self.left.pop(0)))}: finished, passed over")
+                self.say(core, f"{self.left.pop(0)}: finished, passed over")
             if (why := self.stopping()) or not self.left:
                 self.say(core, f"stops: {why or 'the queue is done'}")
                 return None
@@ -139,21 +143,20 @@ class Pieces:
         while (piece := self.take(core)) and not self.failed:
             log = self.out / "pieces" / f"{piece.task}-{piece.model.replace(' ', '_')}-{piece.seed}.log"
             log.parent.mkdir(parents=True, exist_ok=True)
-            env = {**cli_env(), "OMP_NUM_THREADS": "1"}  # one thread a core, whatever the caller set
-            self.say(core, f"starts {' | '.join(map(str, piece))}")
+            self.say(core, f"starts {piece}")
             with log.open("w") as f:
                 rc = subprocess.run(
                     comparison_command(piece, core, self.comparison_args),
                     stdout=f,
                     stderr=subprocess.STDOUT,
-                    env=env,
+                    env=self.env,
                 ).returncode
             with self.lock:
                 if self.preparing.get(piece.task) == core:
                     del self.preparing[piece.task]
                 if rc:
-                    self.failed.append(f"{' | '.join(map(str, piece))}: exit {rc}, see {log}")
-            self.say(core, f"ends {' | '.join(map(str, piece))}: exit {rc}")
+                    self.failed.append(f"{piece}: exit {rc}, see {log}")
+            self.say(core, f"ends {piece}: exit {rc}")
 
 
 def main(argv: list[str] | None = None) -> None:

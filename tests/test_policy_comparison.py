@@ -647,9 +647,10 @@ def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(
     results = (root / "benchmarks" / "RESULTS.md").read_text()
     assert len(table) > 10 and [line for line in table if line not in results] == []
     # every row keeps its evaluation's episodes, on the table's own seeds, and the command that trained it
-    first = json.loads(published.read_text())["args"]["eval_seed"]
+    published = json.loads(published.read_text())
+    first = published["args"]["eval_seed"]
     assert name != "policy_comparison_tuned.json" or first == policy_comparison.TABLE_SEED
-    for r in json.loads(published.read_text())["rows"]:
+    for r in published["rows"]:
         seeds = [e["seed"] for e in r["per_episode"]]
         assert seeds == list(range(first, first + 20))
         assert r["train_command"][0] == "lerobot-train" and r["machine"]["fp32_gflops"] > 0
