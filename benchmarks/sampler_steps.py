@@ -35,7 +35,9 @@ def checkpoint_of(run: Path, updates: int | None) -> tuple[Path, int]:
     """The saved policy of ``run`` at ``updates`` (default: its last checkpoint) and its update count."""
     ckpts = run / "train" / "checkpoints"
     if not ckpts.is_dir():
-        raise SystemExit(f"{run} has no train/checkpoints: pass a run folder of benchmarks.policy_comparison.")
+        raise SystemExit(
+            f"{run} has no train/checkpoints: pass a run folder of benchmarks.policy_comparison."
+        )
     saved = sorted(int(p.name) for p in ckpts.iterdir() if p.name.isdigit())
     if not saved:
         raise SystemExit(f"{ckpts} holds no checkpoint.")

@@ -266,3 +266,59 @@ def test_the_cost_profile_splits_an_evaluation_into_its_stages(tmp_path, monkeyp
     )
     assert t["seconds"]["  forward (the policy's loss)"] < t["seconds"]["update (LeRobot's update_policy)"]
     assert "| data: waiting for the next batch |" in table
+
+
+def test_the_sampler_steps_probe_scores_one_checkpoint_at_each_k_on_its_own_cameras(tmp_path, monkeypatch):
+    from benchmarks import sampler_steps
+
+    run = tmp_path / "runs" / "pick-place-v3" / "PatchWAM_seed0"
+    for updates in (250, 2000):
+        ckpt = run / "train" / "checkpoints" / f"{updates:08d}" / "pretrained_model"
+        ckpt.mkdir(parents=True)
+        features = {f"observation.images.{c}": {} for c in ("corner2", "gripperPOV")}
+        (ckpt / "config.json").write_text(
+            json.dumps({"input_features": {"observation.state": {}, **features}})
+        )
+    (run / "rows.json").write_text(json.dumps([{"task": "pick-place-v3", "episode_length": 95}]))
+    calls = []
+
+    def fake_eval(args, log):  # lerobot-eval: every episode succeeds at K >= 4, grasps at K >= 2
+        flag = dict(a[2:].split("=", 1) for a in args if a.startswith("--") and "=" in a)
+        calls.append(flag)
+        k, n, seed = (int(flag[f]) for f in ("policy.num_inference_steps", "eval.n_episodes", "seed"))
+        out = Path(flag["output_dir"])
+        out.mkdir(parents=True)
+        metrics = {"successes": [k >= 4] * n, "max_rewards": [float(k)] * n, "sum_rewards": [0.0] * n}
+        info = {
+            "overall": {"pc_success": 100.0 * (k >= 4), "n_episodes": n},
+            "per_task": [{"metrics": metrics}],
+        }
+        (out / "eval_info.json").write_text(json.dumps(info))
+        lines = [
+            json.dumps({"seed": seed + i, "grasped": k >= 2, "max_lift": 0.0, "lifted": False})
+            for i in range(n)
+        ]
+        Path(flag["env.outcomes_path"]).write_text("\n".join(lines) + "\n")
+
+    monkeypatch.setattr(evaluation, "run", fake_eval)
+    out = tmp_path / "probe"
+    argv = ["--run", str(run), "--steps", "1", "2", "4", "--eval-episodes", "10", "--output", str(out)]
+    sampler_steps.main(argv)
+    assert all(c["policy.path"].endswith("00002000/pretrained_model") for c in calls)  # the last checkpoint
+    assert {c["env.cameras"] for c in calls} == {"corner2,gripperPOV"}
+    assert [(c["policy.num_inference_steps"], c["seed"], c["env.episode_length"]) for c in calls] == [
+        ("1", "5000", "95"),
+        ("2", "5000", "95"),
+        ("4", "5000", "95"),
+    ]
+    rows = sampler_steps.table(json.loads((out / "results.json").read_text())).splitlines()[2:]
+    assert [r.split(" | ")[:4] for r in rows] == [
+        ["| 1", "0/10", "0/10", "0/10"],
+        ["| 2", "0/10", "10/10", "0/10"],
+        ["| 4", "10/10", "10/10", "0/10"],
+    ]
+    calls.clear()
+    sampler_steps.main(argv)  # every K is read back, nothing evaluated again
+    assert calls == []
+    with pytest.raises(SystemExit, match=r"no checkpoint at 900 updates; it has \[250, 2000\]"):
+        sampler_steps.main([*argv, "--updates", "900"])

@@ -19,6 +19,8 @@ WORDLLAMA_WIDTHS = (64, 128, 256)  # WordLlama's nested widths, cut from its 256
 ACTION_INTERFACES = ("patch", "learned_linear")
 ATTENTION_MODES = ("joint", "isolated")
 PREFIX_CONDITIONINGS = ("noisy", "clean")
+ACTION_OBJECTIVES = ("flow", "regression")  # the paper's, and the one-level control
+NOISE_LEVEL_WEIGHTS = ("paper", "uniform")  # Eq. 11, and w = 1
 AUGMENTATIONS = ("standard", "libero", "clean_to_random")  # core/augmentation.py's recipes (Appendix E)
 TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 

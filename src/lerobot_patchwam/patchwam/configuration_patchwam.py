@@ -23,10 +23,12 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from ..core.precision import resolve_dtype
 from ..presets import (
     ACTION_INTERFACES,
+    ACTION_OBJECTIVES,
     ATTENTION_MODES,
     AUGMENTATIONS,
     BACKBONES,
     IMAGE_CODECS,
+    NOISE_LEVEL_WEIGHTS,
     PREFIX_CONDITIONINGS,
     PRESETS,
     RANDOM_INIT,
@@ -99,7 +101,7 @@ RUN_FIELDS = frozenset(
         "n_action_steps", "num_inference_steps", "time_shift", "compile_sampler", "dtype", "device",
         "rtc_config",
         # training
-        "augmentation", "gradient_checkpointing", "window_stride", "loss_weight_future",
+        "augmentation", "gradient_checkpointing", "window_stride", "loss_weight_future", "noise_level_weight",
         "loss_weight_action", "optimizer_lr", "optimizer_betas", "optimizer_weight_decay",
         "optimizer_grad_clip_norm", "scheduler_warmup_steps", "scheduler_decay_steps",
         "scheduler_decay_lr", "use_amp", "use_peft", "new_embodiment", "peft_base_dtype",
@@ -195,6 +197,17 @@ class PatchWAMConfig(PreTrainedConfig):
         loss_weight_future, loss_weight_action: lambda_x and lambda_u (>= 0, not both 0). Where the
             future frame lies past the episode end (LeRobot's ``observation.*_is_pad``) the future
             term is dropped; the paper does not say (its Eq. 10 assumes a real frame H steps ahead).
+        noise_level_weight: ``paper`` (default, Eq. 11: w(sigma) peaks at 1/2 and vanishes at 0 and
+            1) or ``uniform`` (beyond the paper, a control: w = 1, so the high noise levels the shift
+            samples most, where a few-step solver takes its first steps, count in full).
+        action_objective: ``flow`` (default, the paper's: the actions are denoised with the future
+            frame at the shared sigma) or ``regression`` (beyond the paper, a control that separates
+            the backbone from the flow objective): the action tokens always enter as pure noise
+            (sigma = 1), their term is unweighted, and the network regresses the chunk's mean from
+            the observation as ACT regresses its chunk; the future frame is still denoised as in the
+            paper. It needs ``num_inference_steps=1``: the one Euler step from sigma = 1 reads that
+            mean (a second step would feed the actions back partly denoised, which this training
+            never shows the network).
         future_residual: denoise the future frame as its change from the current frame
             (``x0 = V(o+) - V(o)``, added back after sampling) instead of the frame itself. Off in
             the paper; at laptop scale it lets a small model predict frames that beat copying.
@@ -296,6 +309,8 @@ class PatchWAMConfig(PreTrainedConfig):
     time_shift: float = 5.0
     loss_weight_future: float = 0.5
     loss_weight_action: float = 1.0
+    noise_level_weight: str = "paper"
+    action_objective: str = "flow"
     future_residual: bool = False
     future_scale: float = 1.0
     num_inference_steps: int | None = None
@@ -352,6 +367,8 @@ class PatchWAMConfig(PreTrainedConfig):
             "attention": (self.attention, ATTENTION_MODES),
             "prefix_conditioning": (self.prefix_conditioning, PREFIX_CONDITIONINGS),
             "interface": (self.interface, ACTION_INTERFACES),
+            "noise_level_weight": (self.noise_level_weight, NOISE_LEVEL_WEIGHTS),
+            "action_objective": (self.action_objective, ACTION_OBJECTIVES),
             "dtype": (self.dtype, (*TORCH_DTYPES, "auto")),
         }
         for name, (value, allowed) in choices.items():
@@ -384,6 +401,11 @@ class PatchWAMConfig(PreTrainedConfig):
                 f"`peft_base_dtype`={self.peft_base_dtype!r} with `dtype`={self.dtype!r}: the frozen weights "
                 "are then multiplied under bf16 autocast, so set `--policy.peft_base_dtype=bfloat16 "
                 "--policy.dtype=bfloat16`, or leave `peft_base_dtype` unset (a float32 base)."
+            )
+        if self.action_objective == "regression" and self.num_inference_steps != 1:
+            raise ConfigError(
+                f"`action_objective=regression` reads the chunk from one step at sigma = 1, got "
+                f"`num_inference_steps`={self.num_inference_steps}: add `--policy.num_inference_steps=1`."
             )
         if self.n_action_steps > self.chunk_size:
             raise ConfigError(

@@ -146,7 +146,9 @@ class PatchWAMModel(nn.Module):
         self.layout = layout
         self.backbone = PatchWAMBackbone(transformer, layout)
         self.state_proj = nn.Linear(state_dim, self.backbone.text_dim)  # h_s = W_s s
-        self.loss_weight = NoiseLevelWeight(config.time_shift)
+        self.loss_weight = (
+            NoiseLevelWeight(config.time_shift) if config.noise_level_weight == "paper" else torch.ones_like
+        )
         self._build_action_path(config, action_dim)
 
     # ---- the action path (Action-as-Patch) ---------------------------------------------------
@@ -240,6 +242,9 @@ class PatchWAMModel(nn.Module):
         x0 = self.future_target(x0.float(), x_ref.float())
         sigma_x, sigma_u = self.noise_levels(x0.shape[0], generator)
         has_actions = ~action_is_pad.all(dim=1)
+        regression = self.config.action_objective == "regression"
+        if regression:  # the control: the actions always from pure noise, regressed whole
+            sigma_u = torch.ones_like(sigma_u)
         sigma_u = torch.where(has_actions, sigma_u, torch.ones_like(sigma_u))
         eps_x, eps_u = (torch.randn(t.shape, device=t.device, generator=generator) for t in (x0, u0))
         v_x, v_u = self.velocity(
@@ -256,9 +261,8 @@ class PatchWAMModel(nn.Module):
         loss_x = torch.where(has_future, loss_x, torch.zeros_like(loss_x))
         loss_u = token_mse(v_u, eps_u - u0, valid=~action_is_pad)
         c, w = self.config, self.loss_weight
-        loss = (
-            c.loss_weight_future * w(sigma_x) * loss_x + c.loss_weight_action * w(sigma_u) * loss_u
-        ).mean()
+        w_u = torch.ones_like(sigma_u) if regression else w(sigma_u)
+        loss = (c.loss_weight_future * w(sigma_x) * loss_x + c.loss_weight_action * w_u * loss_u).mean()
         terms = {
             "loss_x": loss_x.sum() / has_future.sum().clamp(min=1),  # over real future frames
             "loss_u": loss_u.sum() / has_actions.sum().clamp(min=1),  # over windows with actions
