@@ -13,7 +13,8 @@ the chunk's mean given the observation) on ``--eval-episodes`` seeds from ``--ev
 the probes' range, 5000), the env's cameras those the policy was trained on. Nothing is trained.
 
 It writes ``results.json`` (each K's per-episode results with grasps, the checkpoint, the host) and
-prints its table; ``--report-only`` prints the table of an existing ``results.json``. Resumable: each
+prints its table (each K against the checkpoint's own K on the same seeds, with a paired bootstrap
+interval); ``--report-only`` prints the table of an existing ``results.json``. Resumable: each
 K's evaluation is kept in its own folder and read back.
 """
 
@@ -63,19 +64,41 @@ def summarize(episodes: list[dict]) -> dict:
     }
 
 
+def paired_difference(a: list[bool], b: list[bool], resamples: int = 10_000, seed: int = 0) -> tuple:
+    """Mean of ``a`` minus mean of ``b`` over the same episodes (seeds), in points, with a 95%
+    percentile interval from a bootstrap that draws the episodes jointly for both."""
+    import numpy as np
+
+    x = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    draws = x[np.random.default_rng(seed).integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(draws, [2.5, 97.5])
+    return round(100 * x.mean()), round(100 * lo), round(100 * hi)
+
+
 def table(results: dict) -> str:
-    """The markdown table of a ``results.json``, recomputed from its episodes."""
-    n = results["args"]["eval_episodes"]
+    """The markdown table of a ``results.json``, recomputed from its episodes: each K's rates, and
+    its success and grasps minus those of the K the checkpoint was trained with, on the same seeds."""
+    n, ref = results["args"]["eval_episodes"], results["args"]["setting_steps"]
     lines = [
-        "| sampler steps K | success | grasped | lifted | median max reward | eval (min) |",
-        "|---|---|---|---|---|---|",
+        f"| sampler steps K | success | grasped | lifted | median max reward | eval (min) "
+        f"| success, K minus K = {ref} | grasped, K minus K = {ref} |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    base = next(r["episodes"] for r in results["rows"] if r["steps"] == ref)
     for row in results["rows"]:
         s = summarize(row["episodes"])
         counts = [round(s[k] * n) for k in ("success", "grasped", "lifted")]
+        diffs = [
+            "{:+d} ({:+d} to {:+d})".format(
+                *paired_difference([bool(e.get(f)) for e in row["episodes"]], [bool(e.get(f)) for e in base])
+            )
+            if row["steps"] != ref
+            else "-"
+            for f in ("success", "grasped")
+        ]
         lines.append(
             f"| {row['steps']} | {counts[0]}/{n} | {counts[1]}/{n} | {counts[2]}/{n} "
-            f"| {s['median_max_reward']:.2f} | {row['eval_s'] / 60:.1f} |"
+            f"| {s['median_max_reward']:.2f} | {row['eval_s'] / 60:.1f} | {diffs[0]} | {diffs[1]} |"
         )
     return "\n".join(lines)
 
@@ -100,6 +123,11 @@ def main(argv: list[str] | None = None) -> None:
     if any(k < 1 for k in args.steps):
         p.error(f"--steps must be 1 or more, got {args.steps}")
     ckpt, updates = checkpoint_of(args.run, args.updates)
+    setting = json.loads((ckpt / "config.json").read_text()).get("num_inference_steps")
+    if setting not in args.steps:
+        p.error(f"--steps must hold the checkpoint's own K ({setting}), the reference of the table")
+    # the host as it was when the evaluations ran (kept when the file is rebuilt)
+    host = json.loads(out.read_text())["machine"] if out.exists() else machine()
     made = json.loads((args.run / "rows.json").read_text())[0]
     env = Namespace(
         task=made["task"],
@@ -122,8 +150,9 @@ def main(argv: list[str] | None = None) -> None:
             "episode_length": env.episode_length,
             "eval_seed": args.eval_seed,
             "eval_episodes": args.eval_episodes,
+            "setting_steps": setting,
         },
-        "machine": machine(),
+        "machine": host,
         "rows": rows,
     }
     args.output.mkdir(parents=True, exist_ok=True)

@@ -276,9 +276,8 @@ def test_the_sampler_steps_probe_scores_one_checkpoint_at_each_k_on_its_own_came
         ckpt = run / "train" / "checkpoints" / f"{updates:08d}" / "pretrained_model"
         ckpt.mkdir(parents=True)
         features = {f"observation.images.{c}": {} for c in ("corner2", "gripperPOV")}
-        (ckpt / "config.json").write_text(
-            json.dumps({"input_features": {"observation.state": {}, **features}})
-        )
+        config = {"input_features": {"observation.state": {}, **features}, "num_inference_steps": 2}
+        (ckpt / "config.json").write_text(json.dumps(config))
     (run / "rows.json").write_text(json.dumps([{"task": "pick-place-v3", "episode_length": 95}]))
     calls = []
 
@@ -317,8 +316,26 @@ def test_the_sampler_steps_probe_scores_one_checkpoint_at_each_k_on_its_own_came
         ["| 2", "0/10", "10/10", "0/10"],
         ["| 4", "10/10", "10/10", "0/10"],
     ]
+    # against the checkpoint's own K = 2 on the same seeds: success and grasps
+    assert [r.split(" | ")[-2:] for r in rows] == [
+        ["+0 (+0 to +0)", "-100 (-100 to -100) |"],
+        ["-", "- |"],
+        ["+100 (+100 to +100)", "+0 (+0 to +0) |"],
+    ]
     calls.clear()
     sampler_steps.main(argv)  # every K is read back, nothing evaluated again
     assert calls == []
     with pytest.raises(SystemExit, match=r"no checkpoint at 900 updates; it has \[250, 2000\]"):
         sampler_steps.main([*argv, "--updates", "900"])
+    with pytest.raises(SystemExit):  # no reference: the checkpoint's own K is not among --steps
+        sampler_steps.main([*argv[:3], "1", "4", *argv[6:]])
+
+
+@pytest.mark.parametrize("name", ["sampler_steps_pick_place.json", "sampler_steps_basketball.json"])
+def test_the_published_sampler_probe_rebuilds_its_table_as_results_md_reports_it(name):
+    from benchmarks import sampler_steps
+
+    root = Path(__file__).parents[1]
+    results = json.loads((root / "benchmarks" / "results" / name).read_text())
+    assert len(results["rows"]) == 4 and all(len(r["episodes"]) == 20 for r in results["rows"])
+    assert sampler_steps.table(results) in (root / "benchmarks" / "RESULTS.md").read_text()
