@@ -633,7 +633,14 @@ def test_the_bootstrap_interval_widens_with_the_spread_between_training_seeds():
 
 
 @pytest.mark.parametrize(
-    "name", ["policy_comparison_tuned.json", "grasp_curves_2cam.json", "grasp_curves_2cam_basketball.json"]
+    "name",
+    [
+        "policy_comparison_tuned.json",
+        "grasp_curves_2cam.json",
+        "grasp_curves_2cam_basketball.json",
+        "grasp_probe_uniform_weight.json",
+        "grasp_probe_regression.json",
+    ],
 )
 def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(tmp_path, name):
     root = Path(__file__).parents[1]
@@ -645,7 +652,7 @@ def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(
         if line.startswith("| ") and "---" not in line
     ]
     results = (root / "benchmarks" / "RESULTS.md").read_text()
-    assert len(table) > 10 and [line for line in table if line not in results] == []
+    assert len(table) >= 8 and [line for line in table if line not in results] == []
     # every row keeps its evaluation's episodes, on the table's own seeds, and the command that trained it
     published = json.loads(published.read_text())
     first = published["args"]["eval_seed"]
@@ -654,6 +661,11 @@ def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(
         seeds = [e["seed"] for e in r["per_episode"]]
         assert seeds == list(range(first, first + 20))
         assert r["train_command"][0] == "lerobot-train" and r["machine"]["fp32_gflops"] > 0
+        # each model's --peer-flags reached its training (a probe's control is in its command)
+        for flag in published["args"].get("peer_flags") or []:
+            model, _, option = flag.partition(":")
+            if peers.POLICY_TYPES[r["model"]] == model:
+                assert option in r["train_command"]
 
 
 def test_patchwam_composes_two_cameras_in_the_papers_layout_or_with_a_taller_lower_row():
