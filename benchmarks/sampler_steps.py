@@ -26,53 +26,42 @@ import statistics
 from argparse import Namespace
 from pathlib import Path
 
-from .harness.evaluation import episode_results, evaluated
-from .harness.machine import machine
+from lerobot.utils.constants import OBS_IMAGES
 
-IMAGE_PREFIX = "observation.images."
+from .harness.evaluation import episode_results, evaluated, grasp_rates
+from .harness.machine import machine
+from .harness.stats import paired_difference
 
 
 def checkpoint_of(run: Path, updates: int | None) -> tuple[Path, int]:
-    """The saved policy of ``run`` at ``updates`` (default: its last checkpoint) and its update count."""
-    ckpts = run / "train" / "checkpoints"
-    if not ckpts.is_dir():
-        raise SystemExit(
-            f"{run} has no train/checkpoints: pass a run folder of benchmarks.policy_comparison."
-        )
-    saved = sorted(int(p.name) for p in ckpts.iterdir() if p.name.isdigit())
+    """The saved policy of ``run`` at ``updates`` (default: its last checkpoint) and its update count,
+    from the checkpoints its ``training.json`` records (each saved whole)."""
+    record = run / "training.json"
+    if not record.exists():
+        raise SystemExit(f"{run} has no training.json: pass a run folder of benchmarks.policy_comparison.")
+    saved = {c["step"]: Path(c["path"]) for c in json.loads(record.read_text())["checkpoints"]}
     if not saved:
-        raise SystemExit(f"{ckpts} holds no checkpoint.")
-    chosen = saved[-1] if updates is None else updates
+        raise SystemExit(f"{record} records no checkpoint.")
+    chosen = max(saved) if updates is None else updates
     if chosen not in saved:
-        raise SystemExit(f"{ckpts} has no checkpoint at {chosen} updates; it has {saved}.")
-    return ckpts / f"{chosen:08d}" / "pretrained_model", chosen
+        raise SystemExit(f"{run} has no checkpoint at {chosen} updates; it has {sorted(saved)}.")
+    return saved[chosen] / "pretrained_model", chosen
 
 
 def cameras_of(checkpoint: Path) -> list[str]:
     """The camera names the policy was trained on, in its input features' order."""
     features = json.loads((checkpoint / "config.json").read_text())["input_features"]
-    return [k[len(IMAGE_PREFIX) :] for k in features if k.startswith(IMAGE_PREFIX)]
+    prefix = OBS_IMAGES + "."
+    return [k[len(prefix) :] for k in features if k.startswith(prefix)]
 
 
 def summarize(episodes: list[dict]) -> dict:
     """Success, grasp and lift rates and the median highest reward of a list of episodes."""
     return {
         "success": statistics.fmean(e["success"] for e in episodes),
-        "grasped": statistics.fmean(bool(e.get("grasped")) for e in episodes),
-        "lifted": statistics.fmean(bool(e.get("lifted")) for e in episodes),
+        **grasp_rates(episodes),
         "median_max_reward": statistics.median(e["max_reward"] for e in episodes),
     }
-
-
-def paired_difference(a: list[bool], b: list[bool], resamples: int = 10_000, seed: int = 0) -> tuple:
-    """Mean of ``a`` minus mean of ``b`` over the same episodes (seeds), in points, with a 95%
-    percentile interval from a bootstrap that draws the episodes jointly for both."""
-    import numpy as np
-
-    x = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    draws = x[np.random.default_rng(seed).integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
-    lo, hi = np.percentile(draws, [2.5, 97.5])
-    return round(100 * x.mean()), round(100 * lo), round(100 * hi)
 
 
 def table(results: dict) -> str:

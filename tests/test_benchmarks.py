@@ -272,12 +272,15 @@ def test_the_sampler_steps_probe_scores_one_checkpoint_at_each_k_on_its_own_came
     from benchmarks import sampler_steps
 
     run = tmp_path / "runs" / "pick-place-v3" / "PatchWAM_seed0"
+    saved = []
     for updates in (250, 2000):
-        ckpt = run / "train" / "checkpoints" / f"{updates:08d}" / "pretrained_model"
-        ckpt.mkdir(parents=True)
+        ckpt = run / "train" / "checkpoints" / f"{updates:08d}"
+        (ckpt / "pretrained_model").mkdir(parents=True)
         features = {f"observation.images.{c}": {} for c in ("corner2", "gripperPOV")}
         config = {"input_features": {"observation.state": {}, **features}, "num_inference_steps": 2}
-        (ckpt / "config.json").write_text(json.dumps(config))
+        (ckpt / "pretrained_model" / "config.json").write_text(json.dumps(config))
+        saved.append({"step": updates, "elapsed_s": updates / 10, "path": str(ckpt)})
+    (run / "training.json").write_text(json.dumps({"checkpoints": saved}))
     (run / "rows.json").write_text(json.dumps([{"task": "pick-place-v3", "episode_length": 95}]))
     calls = []
 

@@ -652,12 +652,15 @@ def test_a_published_comparison_rebuilds_from_its_file_as_results_md_reports_it(
         if line.startswith("| ") and "---" not in line
     ]
     results = (root / "benchmarks" / "RESULTS.md").read_text()
-    assert len(table) >= 8 and [line for line in table if line not in results] == []
+    assert [line for line in table if line not in results] == []
     # every row keeps its evaluation's episodes, on the table's own seeds, and the command that trained it
     published = json.loads(published.read_text())
     first = published["args"]["eval_seed"]
     assert name != "policy_comparison_tuned.json" or first == policy_comparison.TABLE_SEED
-    for r in published["rows"]:
+    for r in published["rows"]:  # each run has its row in the run table and in the grasps table
+        run = f"| {r['task']} | {r['difficulty']} | {r['model']} | {r['seed']} | {r['instruction']} |"
+        assert any(line.startswith(run) for line in table)
+        assert any(line.startswith(f"| {r['task']} | {r['model']} | {r['seed']} | ") for line in table)
         seeds = [e["seed"] for e in r["per_episode"]]
         assert seeds == list(range(first, first + 20))
         assert r["train_command"][0] == "lerobot-train" and r["machine"]["fp32_gflops"] > 0

@@ -112,13 +112,23 @@ def evaluated(
     t = time.perf_counter()
     rate = evaluate(ckpt, out, env, episodes, extra, first_seed=args.eval_seed)
     s = {"success": rate, "episodes": episodes, "eval_s": time.perf_counter() - t}
-    recorded = [e for e in episode_results(out, episodes, args.eval_seed) if "grasped" in e]
-    if recorded:  # how often the object was grasped and lifted (the env's outcomes)
-        s["grasped"] = statistics.fmean(bool(e["grasped"]) for e in recorded)
-        lifts = [bool(e["lifted"]) for e in recorded if e["lifted"] is not None]
-        s["lifted"] = statistics.fmean(lifts) if lifts else None
+    s |= grasp_rates(episode_results(out, episodes, args.eval_seed))
     summary.write_text(json.dumps(s))
     return s
+
+
+def grasp_rates(episodes: list[dict]) -> dict:
+    """How often the object was grasped and lifted over the episodes the env recorded outcomes of
+    (``episode_results``): ``{"grasped", "lifted"}`` (``lifted`` None where no lift was measured), or
+    ``{}`` where none was recorded."""
+    recorded = [e for e in episodes if "grasped" in e]
+    if not recorded:
+        return {}
+    lifts = [bool(e["lifted"]) for e in recorded if e["lifted"] is not None]
+    return {
+        "grasped": statistics.fmean(bool(e["grasped"]) for e in recorded),
+        "lifted": statistics.fmean(lifts) if lifts else None,
+    }
 
 
 def zero_action(out: Path, task: str, episode_length: int, args) -> float | None:

@@ -96,6 +96,18 @@ def bootstrap_difference(
     }
 
 
+def paired_difference(a: list[bool], b: list[bool], resamples: int = 10_000, seed: int = 0) -> tuple:
+    """Mean of ``a`` minus mean of ``b`` over the same episodes (seeds), in points, with a 95%
+    percentile interval from a bootstrap that draws the episodes jointly for both (where
+    ``bootstrap_difference`` draws two models' runs and episodes apart)."""
+    import numpy as np
+
+    x = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    draws = x[np.random.default_rng(seed).integers(0, len(x), size=(resamples, len(x)))].mean(axis=1)
+    lo, hi = np.percentile(draws, [2.5, 97.5])
+    return round(100 * x.mean()), round(100 * lo), round(100 * hi)
+
+
 def verdict(difference: dict) -> str:
     """What a difference's interval supports: ``ahead``, ``behind`` or ``no detectable difference``."""
     lo, hi = difference["ci95"]
