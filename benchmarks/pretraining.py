@@ -4,9 +4,10 @@ on MT10?
 
     export OMP_NUM_THREADS=1 MUJOCO_GL=egl
     taskset -c 0 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining --only 'data/*'
-    taskset -c 0 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining --only 'pretrain/PatchWAM/mt10'
-    taskset -c 1 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining --only 'pretrain/ACT/mt10'
-    taskset -c 0 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining --only 'finetune/basketball-v3/*'
+    S="--settings benchmarks/results/tuning_sweep.json"  # the sweep's choice, declared in RESULTS.md
+    taskset -c 0 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining $S --only 'pretrain/PatchWAM/mt10'
+    taskset -c 1 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining $S --only 'pretrain/ACT/mt10'
+    taskset -c 0 .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining $S --only 'finetune/basketball-v3/*'
     .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining --list     # what has run
     .venv/bin/python -m benchmarks.pretraining --output outputs/pretraining --report-only
 
