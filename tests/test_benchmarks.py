@@ -169,11 +169,16 @@ def test_codec_detail_reports_the_error_tail_falling_to_zero_at_full_width(tmp_p
 
     data = make_dataset(tmp_path / "data", episodes=2, length=24, hw=(32, 32))
     argv = ["--dataset-root", str(data), "--token-dims", "12", "96", "192", "--output", str(tmp_path / "out")]
-    codec_detail.main(argv + ["--shown", "2"])
+    codec_detail.main(argv + ["--shown", "2", "--marker", "0", "0", "0.8"])
     res = json.loads((tmp_path / "out" / "results.json").read_text())["token_dims"]
     assert res["12"]["psnr_db"] < res["96"]["psnr_db"] < res["192"]["psnr_db"]
     assert res["12"]["pixel_error_p999"] > 0.1 and res["96"]["pixel_error_p999"] > 0.1  # random frames: lossy
     assert res["192"]["pixel_error_p999"] < 1e-4  # all 3 x 8 x 8 components: the exact inverse
+    # the pixels near blue, measured apart: lost at 12 components, kept exactly at 192
+    assert res["12"]["marker_pixels_per_frame"] == res["192"]["marker_pixels_per_frame"] > 0
+    assert res["12"]["marker_error"] > 0.1 and res["192"]["marker_error"] < 1e-4
+    with pytest.raises(SystemExit, match="No held-out pixel"):  # a colour no pixel has
+        codec_detail.main(argv + ["--marker", "2", "2", "2"])
     from PIL import Image
 
     assert Image.open(tmp_path / "out" / "frames.png").size == (2 * 32, 4 * 32)  # 2 frames; 1 + 3 rows

@@ -108,14 +108,14 @@ def camera_layout_arg(text: str) -> list[list[str]]:
     return layout
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="patchwam-fit-codec", description=__doc__.split("\n\n")[0])
-    p.add_argument("--dataset-root", type=Path, required=True, help="a local LeRobotDataset")
-    p.add_argument("--output", type=Path, required=True, help="folder to write the codec to")
-    p.add_argument("--patch-size", type=int, default=8)
-    p.add_argument("--token-dim", type=int, default=48)
-    p.add_argument("--image-key", default=None, help="one camera to fit (default: every camera, composed)")
-    p.add_argument(
+def add_frame_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that say which frames a codec is fitted to, as the policy composes them:
+    ``--image-key``, ``--image-size``, ``--row-heights``, ``--camera-layout`` (the last three are
+    the policy's ``image_size``, ``camera_row_heights`` and ``camera_layout``)."""
+    parser.add_argument(
+        "--image-key", default=None, help="one camera to fit (default: every camera, composed)"
+    )
+    parser.add_argument(
         "--image-size",
         type=int,
         nargs=2,
@@ -123,19 +123,28 @@ def main(argv: list[str] | None = None) -> None:
         metavar=("H", "W"),
         help="size of the composed frame of several cameras: the policy's `image_size` (default: the first camera's)",
     )
-    p.add_argument(
+    parser.add_argument(
         "--row-heights",
         type=int,
         nargs="+",
         default=None,
         help="height of each camera row of the composed frame: the policy's `camera_row_heights`",
     )
-    p.add_argument(
+    parser.add_argument(
         "--camera-layout",
         type=camera_layout_arg,
         default=None,
         help="rows of camera keys, as JSON: the policy's `camera_layout` (default: the first camera over the others)",
     )
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="patchwam-fit-codec", description=__doc__.split("\n\n")[0])
+    p.add_argument("--dataset-root", type=Path, required=True, help="a local LeRobotDataset")
+    p.add_argument("--output", type=Path, required=True, help="folder to write the codec to")
+    p.add_argument("--patch-size", type=int, default=8)
+    p.add_argument("--token-dim", type=int, default=48)
+    add_frame_arguments(p)
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
     try:
