@@ -73,7 +73,8 @@ def main(argv: list[str] | None = None) -> None:
     for d in args.token_dims:
         codec = PCAPatchCodec.fit(fit, args.patch_size, d)
         rec = codec.decode(codec.encode(held_out), grid).clamp(0, 1)
-        p99, p999 = np.percentile((rec - held_out).abs().amax(1).numpy(), [99, 99.9])
+        error = (rec - held_out).abs().amax(1)  # per pixel, largest channel: (N, H, W)
+        p99, p999 = np.percentile(error.numpy(), [99, 99.9])
         results[d] = {
             "psnr_db": psnr(rec, held_out).mean().item(),
             "pixel_error_p99": float(p99),
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
         if marker is not None:
             results[d] |= {
                 "marker_pixels_per_frame": marker.sum().item() / len(held_out),
-                "marker_error": (rec - held_out).abs().amax(1)[marker].mean().item(),
+                "marker_error": error[marker].mean().item(),
             }
         rows.append(rec[shown])
         print(f"token_dim {d}: " + ", ".join(f"{k} {v:.3f}" for k, v in results[d].items()), flush=True)
