@@ -1,7 +1,10 @@
 """The policy comparison's bookkeeping (the CLIs stood in for) and the wall-clock stop of a training."""
 
 import json
+import os
 import shutil
+import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -75,6 +78,32 @@ def test_a_failing_training_names_its_log_and_one_without_checkpoint_is_refused(
         train_for(
             [sys.executable, "-c", "import time; time.sleep(30)"], tmp_path / "b.log", tmp_path / "c", 0.5
         )
+
+
+# A benchmark that trains (the command writes its pid, then sleeps) and is killed while it does.
+KILLED_BENCHMARK = """
+import sys
+from pathlib import Path
+from benchmarks.harness.training import train_for
+pid_file = Path(sys.argv[1])
+command = [sys.executable, "-c", f"import os, time; open({str(pid_file)!r}, 'w').write(str(os.getpid())); time.sleep(60)"]
+train_for(command, pid_file.with_suffix(".log"), pid_file.parent / "c", 60, grace_s=5)
+"""
+
+
+@pytest.mark.slow
+def test_a_benchmark_stopped_by_sigterm_stops_the_training_it_started(tmp_path):
+    pid_file = tmp_path / "train.pid"
+    root = Path(__file__).resolve().parents[1]
+    bench = subprocess.Popen([sys.executable, "-c", KILLED_BENCHMARK, str(pid_file)], cwd=root)
+    deadline = time.monotonic() + 60
+    while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    train_pid = int(pid_file.read_text())
+    bench.send_signal(signal.SIGTERM)
+    assert bench.wait(timeout=30) == 128 + signal.SIGTERM
+    with pytest.raises(ProcessLookupError):  # stopped and reaped, not left training in its own session
+        os.kill(train_pid, 0)
 
 
 class FakeCLIs:

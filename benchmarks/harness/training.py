@@ -16,7 +16,9 @@ import os
 import shutil
 import signal
 import subprocess
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from lerobot_patchwam.commands.runner import own_tmp_env
@@ -55,7 +57,7 @@ def train_for(
                 shutil.rmtree(prev["path"], ignore_errors=True)
                 seen.remove(prev)
 
-    with open(log_file, "w") as f, own_tmp_env() as env:
+    with open(log_file, "w") as f, own_tmp_env() as env, _terminated_as_exit():
         # its own session, so that the stop reaches the data-loader workers too
         proc = subprocess.Popen(args, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         stopped = False
@@ -87,6 +89,25 @@ def train_for(
             f"Its output is in {log_file}."
         )
     return {"stopped": stopped, "wall_s": wall_s, "checkpoints": seen}
+
+
+@contextmanager
+def _terminated_as_exit():
+    """While the command runs, SIGTERM (``kill``, a session's end) raises ``SystemExit`` in this
+    process, so that the ``finally`` that stops the command runs: by default SIGTERM ends Python at
+    once and the command, in a session of its own, would train on. Only the main thread can set it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def leave(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, leave)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _stop(proc: subprocess.Popen, grace_s: float) -> None:
