@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     grid = (frames.shape[-2] // args.patch_size, frames.shape[-1] // args.patch_size)
     shown = torch.linspace(0, len(held_out) - 1, args.shown).long()
     rows, results = [held_out[shown]], {}
-    marker = None
+    marker = marker_pixels = None
     if args.marker is not None:
         colour = torch.tensor(args.marker).view(1, 3, 1, 1)
         marker = (held_out - colour).abs().amax(1) <= args.marker_tolerance  # (N, H, W)
@@ -70,6 +70,7 @@ def main(argv: list[str] | None = None) -> None:
                 f"No held-out pixel lies within {args.marker_tolerance} of the colour {args.marker}: "
                 "check the colour (0-1 RGB) or raise --marker-tolerance."
             )
+        marker_pixels = marker.sum().item() / len(held_out)
     for d in args.token_dims:
         codec = PCAPatchCodec.fit(fit, args.patch_size, d)
         rec = codec.decode(codec.encode(held_out), grid).clamp(0, 1)
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
         }
         if marker is not None:
             results[d] |= {
-                "marker_pixels_per_frame": marker.sum().item() / len(held_out),
+                "marker_pixels_per_frame": marker_pixels,
                 "marker_error": error[marker].mean().item(),
             }
         rows.append(rec[shown])
